@@ -1,0 +1,210 @@
+"""The optimal control problem: multiple shooting over N RK4 intervals.
+
+Decision vector ``w = [X_0 .. X_N, U_0 .. U_{N-1}, S]`` with states ``X_k`` (6), thrusts
+``U_k = [T_port, T_starboard]`` (N) and obstacle slacks ``S[j, k]`` (>= 0, one per slot and node
+k = 1..N). Parameters ``p`` (everything that changes between steps, laid out in
+:class:`ParameterLayout` and written to the manifest):
+
+=================  ============  ===========================================================
+block              size          meaning
+=================  ============  ===========================================================
+``x0``             6             measured state
+``reference``      4 (N+1)       per node: x_ref, y_ref (m), yaw_ref (rad), u_ref (m/s)
+``thrust_prev``    2             thrust applied now (for the first thrust-rate term), N
+``obstacles``      5 K           per slot: x, y (m), vx, vy (m/s, ENU), clearance (m)
+``current``        2             water current, ENU, m/s
+``model``          10            vessel profile (``MODEL_PARAMETER_NAMES``)
+``weights``        12            cost weights (``WEIGHT_NAMES``)
+=================  ============  ===========================================================
+
+Cost (e_psi is the heading error, wrapped through ``2 (1 - cos e_psi)``)::
+
+    J = sum_k=0..N-1 [ q_p |p_k - p_ref,k|^2 + q_psi 2(1 - cos e_psi,k) + q_u (u_k - u_ref,k)^2
+                       + q_v v_k^2 + q_r r_k^2 + r_T |U_k / T_s|^2 + r_dT |(U_k - U_k-1) / T_s|^2 ]
+      + q_pN |p_N - p_ref,N|^2 + q_psiN 2(1 - cos e_psi,N) + q_nuN |nu_N - [u_ref,N, 0, 0]|^2
+      + sum_j,k [ w_1 S_jk + w_2 S_jk^2 ]
+
+Obstacle slot j is predicted at constant velocity, o_j(t_k) = o_j + v_j k dt, and enters as
+the soft constraint ``|p_k - o_j(t_k)| + S_jk >= clearance_j``. A slot with clearance 0 is
+inert. The slack keeps the problem feasible when a vessel comes too close; its exact-penalty
+weight makes the optimiser use it only when there is no other way.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import casadi as ca
+
+from seadrone.firmware_bridge.settings import Table, load_toml
+
+from . import model as vm
+
+CONFIG_PATH = Path(__file__).resolve().parent / "mpc.toml"
+NREF = 4  # x, y, yaw, u per node
+NOBS = 5  # x, y, vx, vy, clearance per slot
+WEIGHT_NAMES: tuple[str, ...] = (
+    "position",
+    "heading",
+    "surge",
+    "sway",
+    "yaw_rate",
+    "thrust",
+    "thrust_rate",
+    "terminal_position",
+    "terminal_heading",
+    "terminal_velocity",
+    "slack_linear",
+    "slack_quadratic",
+)
+DISTANCE_EPS_M2 = 1e-4  # keeps the distance differentiable when a centre is on the path
+
+
+@dataclass(frozen=True)
+class OcpConfig:
+    steps: int
+    step_s: float
+    rk4_substeps: int
+    obstacle_slots: int
+    weights: dict[str, float]
+    thrust_scale_n: float
+    ipopt_common: dict[str, Any] = field(default_factory=dict)
+    ipopt_cold: dict[str, Any] = field(default_factory=dict)
+    ipopt_warm: dict[str, Any] = field(default_factory=dict)
+
+
+def load_config(path: Path = CONFIG_PATH, **override: Any) -> OcpConfig:
+    t = Table(load_toml(path), path)
+    hz = t.table("horizon", required=True)
+    wt = t.table("weights", required=True)
+    sc = t.table("scaling", required=True)
+    ip = t.table("ipopt", required=True)
+    cfg = dict(
+        steps=hz.integer("steps", minimum=2),
+        step_s=hz.number("step_s", positive=True),
+        rk4_substeps=hz.integer("rk4_substeps", 1, minimum=1),
+        obstacle_slots=hz.integer("obstacle_slots", minimum=1),
+        weights={n: wt.number(n, minimum=0.0) for n in WEIGHT_NAMES},
+        thrust_scale_n=sc.number("thrust_n", positive=True),
+        ipopt_common=dict(ip.raw("common") or {}),
+        ipopt_cold=dict(ip.raw("cold") or {}),
+        ipopt_warm=dict(ip.raw("warm") or {}),
+    )
+    for tab in (hz, wt, sc, t):
+        tab.finish()
+    cfg.update(override)
+    return OcpConfig(**cfg)  # type: ignore[arg-type]
+
+
+@dataclass(frozen=True)
+class ParameterLayout:
+    """Offsets of the parameter blocks in ``p`` and of the variable blocks in ``w``."""
+
+    steps: int
+    slots: int
+
+    @property
+    def blocks(self) -> list[tuple[str, int]]:
+        n, k = self.steps, self.slots
+        return [
+            ("x0", vm.NX),
+            ("reference", NREF * (n + 1)),
+            ("thrust_prev", vm.NU),
+            ("obstacles", NOBS * k),
+            ("current", vm.NCURRENT),
+            ("model", vm.NMODEL),
+            ("weights", len(WEIGHT_NAMES)),
+        ]
+
+    def offsets(self) -> dict[str, tuple[int, int]]:
+        out, at = {}, 0
+        for name, size in self.blocks:
+            out[name] = (at, size)
+            at += size
+        return out
+
+    @property
+    def n_p(self) -> int:
+        return sum(s for _, s in self.blocks)
+
+    @property
+    def n_w(self) -> int:
+        return vm.NX * (self.steps + 1) + vm.NU * self.steps + self.slots * self.steps
+
+    @property
+    def n_g(self) -> int:
+        return vm.NX * (self.steps + 1) + self.slots * self.steps
+
+    def variable_offsets(self) -> dict[str, tuple[int, int]]:
+        nx_all = vm.NX * (self.steps + 1)
+        nu_all = vm.NU * self.steps
+        return {
+            "states": (0, nx_all),
+            "thrusts": (nx_all, nu_all),
+            "slacks": (nx_all + nu_all, self.slots * self.steps),
+        }
+
+    def constraint_offsets(self) -> dict[str, tuple[int, int]]:
+        nd = vm.NX * (self.steps + 1)
+        return {"dynamics": (0, nd), "separation": (nd, self.slots * self.steps)}
+
+
+def build_nlp(cfg: OcpConfig) -> tuple[dict[str, ca.SX], ParameterLayout]:
+    """The NLP ``{x, p, f, g}`` for CasADi's ``nlpsol``. Bounds are set by the caller."""
+    n, k_slots, dt = cfg.steps, cfg.obstacle_slots, cfg.step_s
+    lay = ParameterLayout(n, k_slots)
+    X = ca.SX.sym("X", vm.NX, n + 1)
+    U = ca.SX.sym("U", vm.NU, n)
+    S = ca.SX.sym("S", k_slots, n)
+    p = ca.SX.sym("p", lay.n_p)
+    off = lay.offsets()
+
+    def block(name: str) -> ca.SX:
+        a, size = off[name]
+        return p[a : a + size]
+
+    x0 = block("x0")
+    ref = ca.reshape(block("reference"), NREF, n + 1)
+    thrust_prev = block("thrust_prev")
+    obs = ca.reshape(block("obstacles"), NOBS, k_slots)
+    current = block("current")
+    theta = block("model")
+    wv = dict(zip(WEIGHT_NAMES, ca.vertsplit(block("weights")), strict=True))
+    F = vm.discrete_dynamics(dt, cfg.rk4_substeps)
+    ts = cfg.thrust_scale_n
+
+    def tracking(xk: ca.SX, rk: ca.SX) -> tuple[ca.SX, ca.SX, ca.SX]:
+        pos = (xk[0] - rk[0]) ** 2 + (xk[1] - rk[1]) ** 2
+        head = 2.0 * (1.0 - ca.cos(xk[2] - rk[2]))
+        surge = (xk[3] - rk[3]) ** 2
+        return pos, head, surge
+
+    J = 0
+    g = [X[:, 0] - x0]
+    u_last = thrust_prev
+    for k in range(n):
+        xk, uk = X[:, k], U[:, k]
+        pos, head, surge = tracking(xk, ref[:, k])
+        J += wv["position"] * pos + wv["heading"] * head + wv["surge"] * surge
+        J += wv["sway"] * xk[4] ** 2 + wv["yaw_rate"] * xk[5] ** 2
+        J += wv["thrust"] * ca.sumsqr(uk / ts) + wv["thrust_rate"] * ca.sumsqr((uk - u_last) / ts)
+        u_last = uk
+        g.append(X[:, k + 1] - F(xk, uk, current, theta))
+    pos, head, surge = tracking(X[:, n], ref[:, n])
+    J += wv["terminal_position"] * pos + wv["terminal_heading"] * head
+    J += wv["terminal_velocity"] * (surge + X[4, n] ** 2 + X[5, n] ** 2)
+
+    sep = []
+    for k in range(1, n + 1):
+        for j in range(k_slots):
+            ox = obs[0, j] + obs[2, j] * (k * dt)
+            oy = obs[1, j] + obs[3, j] * (k * dt)
+            dist = ca.sqrt((X[0, k] - ox) ** 2 + (X[1, k] - oy) ** 2 + DISTANCE_EPS_M2)
+            s = S[j, k - 1]
+            sep.append(dist + s - obs[4, j])
+            J += wv["slack_linear"] * s + wv["slack_quadratic"] * s**2
+    w = ca.vertcat(ca.vec(X), ca.vec(U), ca.vec(S))
+    nlp = {"x": w, "p": p, "f": J, "g": ca.vertcat(*g, *sep)}
+    return nlp, lay

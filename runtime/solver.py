@@ -1,0 +1,435 @@
+"""The generated MPC solver, loaded with cffi: ``MpcSolver.load()`` then ``solve(...)``.
+
+This module never imports casadi. It reads ``generated/manifest.json`` (the contract written
+by ``make codegen``), checks it against the compiled library, packs the parameter vector,
+warm-starts Ipopt from the previous solution shifted by the time that has passed, and turns
+every failure into a safe plan whose status says what happened::
+
+    status            thrust applied                        when
+    ----------------  ------------------------------------  ------------------------------
+    solved            the new plan's first thrust           Ipopt converged
+    fallback_shifted  the last good plan, shifted in time   solve failed or hit its limit,
+                                                            the last plan still covers now
+    fallback_neutral  zero thrust                           no plan left, or bad input
+
+A warm solve that fails is retried cold in the same step before falling back.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import re
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import cffi
+import numpy as np
+
+from seadrone.firmware_bridge.vessel import MODEL_PARAMETER_NAMES, VesselProfile
+from seadrone.generated import GENERATED_DIR
+
+LIBRARY_ENV = "SEADRONE_SOLVER_LIB"
+DEFAULT_LIBRARY = GENERATED_DIR / "build" / "libseadrone_mpc.so"
+HEADER = GENERATED_DIR / "seadrone_mpc.h"
+MANIFEST = GENERATED_DIR / "manifest.json"
+INF = 1e20  # Ipopt treats |bound| >= 1e19 as no bound
+INERT_OFFSET_M = 1.0e4  # where an unused obstacle slot is parked, relative to the boat
+
+STATUS_SOLVED = "solved"
+STATUS_FALLBACK_SHIFTED = "fallback_shifted"
+STATUS_FALLBACK_NEUTRAL = "fallback_neutral"
+RC_NAMES = {0: "solved", 1: "failed", 2: "limit", -1: "no_memory"}
+
+
+class SolverLoadError(RuntimeError):
+    """The solver library or its manifest is missing or does not match."""
+
+
+@dataclass(frozen=True)
+class Manifest:
+    """What ``make codegen`` promised about the generated solver."""
+
+    path: Path
+    data: dict[str, Any]
+
+    @classmethod
+    def load(cls, path: Path = MANIFEST) -> Manifest:
+        try:
+            return cls(path, json.loads(path.read_text()))
+        except FileNotFoundError:
+            raise SolverLoadError(f"{path}: manifest not found (run `make codegen`)") from None
+        except json.JSONDecodeError as e:
+            raise SolverLoadError(f"{path}: not valid JSON ({e})") from None
+
+    @property
+    def steps(self) -> int:
+        return int(self.data["horizon"]["steps"])
+
+    @property
+    def step_s(self) -> float:
+        return float(self.data["horizon"]["step_s"])
+
+    @property
+    def slots(self) -> int:
+        return int(self.data["obstacle_slots"])
+
+    def dim(self, name: str) -> int:
+        return int(self.data["dimensions"][name])
+
+    def block(self, section: str, name: str) -> slice:
+        start, size = self.data[section][name]
+        return slice(int(start), int(start) + int(size))
+
+    @property
+    def weights(self) -> dict[str, float]:
+        return {k: float(v) for k, v in self.data["weights"].items()}
+
+
+@dataclass(frozen=True)
+class Obstacle:
+    """One obstacle for the OCP: centre now, constant ENU velocity, and the centre distance
+    the boat must keep from it (own radius + obstacle radius + safety margin)."""
+
+    x_m: float
+    y_m: float
+    vx_m_s: float
+    vy_m_s: float
+    clearance_m: float
+
+
+@dataclass(frozen=True)
+class Plan:
+    """The answer of one solve. ``thrust_n`` is what to apply now: ``[port, starboard]``."""
+
+    thrust_n: np.ndarray
+    trajectory: np.ndarray  # (N+1, 6) predicted states from now
+    thrusts_n: np.ndarray  # (N, 2)
+    status: str
+    solver_code: int  # generated solver's return code of the last attempt (0 ok, 1 fail, 2 limit)
+    ipopt_status: int
+    iterations: int
+    solve_ms: float
+    attempts: int
+    reason: str = ""
+    max_slack_m: float = 0.0
+
+    @property
+    def thrust_port_n(self) -> float:
+        return float(self.thrust_n[0])
+
+    @property
+    def thrust_starboard_n(self) -> float:
+        return float(self.thrust_n[1])
+
+    @property
+    def ok(self) -> bool:
+        return self.status == STATUS_SOLVED
+
+
+def _cdef_from_header(text: str) -> str:
+    """The generated header as cffi reads it: drop comments and non-integer directives."""
+    text = re.sub(r"/\*.*?\*/", "", text, flags=re.S)
+    keep = []
+    for line in text.splitlines():
+        if line.startswith("#") and not re.match(r"#define\s+\w+\s+\d+\s*$", line):
+            continue
+        keep.append(line)
+    return "\n".join(keep)
+
+
+@dataclass
+class _WarmStart:
+    w: np.ndarray
+    lam_w: np.ndarray
+    lam_g: np.ndarray
+    age_s: float = 0.0  # time since this solution was computed
+
+
+@dataclass
+class MpcSolver:
+    """The generated solver with warm starting and safe fallbacks (one per process)."""
+
+    manifest: Manifest
+    profile: VesselProfile
+    lib: Any
+    ffi: Any
+    weights: dict[str, float] = field(default_factory=dict)
+    _warm: _WarmStart | None = None
+    _last_good: _WarmStart | None = None
+
+    @classmethod
+    def load(
+        cls,
+        profile: VesselProfile,
+        library: str | Path | None = None,
+        manifest: str | Path | None = None,
+        weights: dict[str, float] | None = None,
+    ) -> MpcSolver:
+        """Load the compiled library and check it against the manifest. Nothing is built."""
+        man = Manifest.load(Path(manifest) if manifest else MANIFEST)
+        lib_path = Path(library or os.environ.get(LIBRARY_ENV) or DEFAULT_LIBRARY)
+        if not lib_path.exists():
+            raise SolverLoadError(f"{lib_path}: solver library not found (run `make build`)")
+        header = Path(man.path).with_name("seadrone_mpc.h")
+        ffi = cffi.FFI()
+        ffi.cdef(_cdef_from_header(header.read_text()))
+        try:
+            lib = ffi.dlopen(str(lib_path))
+        except OSError as e:
+            raise SolverLoadError(f"{lib_path}: cannot be loaded ({e})") from None
+        lib_id = ffi.string(lib.seadrone_mpc_manifest_id()).decode()
+        if lib_id != man.data["manifest_id"]:
+            raise SolverLoadError(
+                f"{lib_path}: built from solver {lib_id}, manifest says "
+                f"{man.data['manifest_id']} (run `make build`)"
+            )
+        for name, fn in (("n_w", lib.seadrone_mpc_n_w), ("n_g", lib.seadrone_mpc_n_g),
+                         ("n_p", lib.seadrone_mpc_n_p)):
+            if fn() != man.dim(name):
+                raise SolverLoadError(f"{lib_path}: {name} = {fn()}, manifest says {man.dim(name)}")
+        w = man.weights
+        for k, v in (weights or {}).items():
+            if k not in w:
+                raise ValueError(f"unknown MPC weight {k!r} (have: {', '.join(w)})")
+            w[k] = float(v)
+        if list(man.data["model_parameters"]) != list(MODEL_PARAMETER_NAMES):
+            raise SolverLoadError(f"{man.path}: model parameter order differs from this runtime")
+        solver = cls(man, profile, lib, ffi, w)
+        solver._alloc()
+        return solver
+
+    # ---- set-up -------------------------------------------------------------------------
+    def _alloc(self) -> None:
+        m = self.manifest
+        n_w, n_g = m.dim("n_w"), m.dim("n_g")
+        self._lbw = np.full(n_w, -INF)
+        self._ubw = np.full(n_w, INF)
+        lo, hi = self.profile.thrust_limits_n
+        thr = m.block("variables", "thrusts")
+        self._lbw[thr] = np.tile([lo, lo], m.steps)
+        self._ubw[thr] = np.tile([hi, hi], m.steps)
+        self._lbw[m.block("variables", "slacks")] = 0.0
+        self._lbg = np.zeros(n_g)
+        self._ubg = np.zeros(n_g)
+        self._ubg[m.block("constraints", "separation")] = INF
+        self._out_w = np.zeros(n_w)
+        self._out_g = np.zeros(n_g)
+        self._out_lam_w = np.zeros(n_w)
+        self._out_lam_g = np.zeros(n_g)
+        self._out_f = np.zeros(1)
+        self._p = np.zeros(m.dim("n_p"))
+        self._p[m.block("parameters", "model")] = self.profile.model_vector()
+        self._p[m.block("parameters", "weights")] = [self.weights[k] for k in m.data["weights"]]
+
+    @property
+    def steps(self) -> int:
+        return self.manifest.steps
+
+    @property
+    def step_s(self) -> float:
+        return self.manifest.step_s
+
+    @property
+    def slots(self) -> int:
+        return self.manifest.slots
+
+    def reset(self) -> None:
+        """Forget the warm start and the last plan (the next solve is cold)."""
+        self._warm = None
+        self._last_good = None
+
+    # ---- packing ------------------------------------------------------------------------
+    def _pack(
+        self,
+        state: np.ndarray,
+        references: np.ndarray,
+        obstacles: Sequence[Obstacle],
+        previous_thrust: np.ndarray,
+        current: np.ndarray,
+    ) -> np.ndarray:
+        m, p = self.manifest, self._p
+        p[m.block("parameters", "x0")] = state
+        p[m.block("parameters", "reference")] = references.reshape(-1)
+        p[m.block("parameters", "thrust_prev")] = previous_thrust
+        p[m.block("parameters", "current")] = current
+        obs = np.zeros((self.slots, 5))
+        obs[:, 0] = state[0] + INERT_OFFSET_M
+        obs[:, 1] = state[1] + INERT_OFFSET_M
+        chosen = sorted(obstacles, key=lambda o: math.hypot(o.x_m - state[0], o.y_m - state[1])
+                        - o.clearance_m)[: self.slots]
+        for j, o in enumerate(chosen):
+            obs[j] = (o.x_m, o.y_m, o.vx_m_s, o.vy_m_s, o.clearance_m)
+        p[m.block("parameters", "obstacles")] = obs.reshape(-1)
+        return p
+
+    def _split(self, w: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        m = self.manifest
+        X = w[m.block("variables", "states")].reshape(self.steps + 1, 6)
+        U = w[m.block("variables", "thrusts")].reshape(self.steps, 2)
+        S = w[m.block("variables", "slacks")].reshape(self.steps, self.slots)
+        return X, U, S
+
+    def _cold_guess(self, state: np.ndarray) -> _WarmStart:
+        m = self.manifest
+        w = np.zeros(m.dim("n_w"))
+        X = np.tile(state, (self.steps + 1, 1))
+        X[:, 3:] = 0.0
+        X[0] = state
+        w[m.block("variables", "states")] = X.reshape(-1)
+        return _WarmStart(w, np.zeros(m.dim("n_w")), np.zeros(m.dim("n_g")))
+
+    def _shifted(self, ws: _WarmStart, elapsed_s: float, state: np.ndarray) -> _WarmStart:
+        """The stored solution moved forward by ``elapsed_s`` (linear interpolation between
+        nodes, the last node held), with its yaw unwrapped onto the measured yaw."""
+        m = self.manifest
+        n, dt = self.steps, self.step_s
+        t_nodes = np.arange(n + 1) * dt
+        X, U, S = (a.copy() for a in self._split(ws.w))
+        q = t_nodes + elapsed_s
+
+        def interp_rows(arr: np.ndarray, t: np.ndarray, at: np.ndarray) -> np.ndarray:
+            return np.stack([np.interp(at, t, arr[:, i]) for i in range(arr.shape[1])], axis=1)
+
+        Xs = interp_rows(X, t_nodes, q)
+        Us = interp_rows(U, t_nodes[:-1], q[:-1])
+        Ss = interp_rows(S, t_nodes[1:], q[1:])
+        turns = np.round((Xs[0, 2] - state[2]) / (2 * np.pi))
+        Xs[:, 2] -= turns * 2 * np.pi
+        Xs[0] = state
+        w = np.concatenate([Xs.reshape(-1), Us.reshape(-1), Ss.reshape(-1)])
+        lam_w = ws.lam_w.copy()
+        lam_g = ws.lam_g.copy()
+        dyn = m.block("constraints", "dynamics")
+        Ld = lam_g[dyn].reshape(n + 1, 6)
+        lam_g[dyn] = interp_rows(Ld, t_nodes, q).reshape(-1)
+        sep = m.block("constraints", "separation")
+        Ls = lam_g[sep].reshape(n, self.slots)
+        lam_g[sep] = interp_rows(Ls, t_nodes[1:], q[1:]).reshape(-1)
+        thr = m.block("variables", "thrusts")
+        Lu = lam_w[thr].reshape(n, 2)
+        lam_w[thr] = interp_rows(Lu, t_nodes[:-1], q[:-1]).reshape(-1)
+        sl = m.block("variables", "slacks")
+        Lsl = lam_w[sl].reshape(n, self.slots)
+        lam_w[sl] = interp_rows(Lsl, t_nodes[1:], q[1:]).reshape(-1)
+        return _WarmStart(w, lam_w, lam_g, ws.age_s + elapsed_s)
+
+    # ---- solving ------------------------------------------------------------------------
+    def _call(self, warm: bool, p: np.ndarray, guess: _WarmStart) -> int:
+        f = self.ffi
+
+        def ptr(a: np.ndarray) -> Any:
+            return f.cast("double *", f.from_buffer(a))
+
+        return int(
+            self.lib.seadrone_mpc_solve(
+                1 if warm else 0, ptr(p), ptr(guess.w), ptr(guess.lam_w), ptr(guess.lam_g),
+                ptr(self._lbw), ptr(self._ubw), ptr(self._lbg), ptr(self._ubg),
+                ptr(self._out_w), ptr(self._out_f), ptr(self._out_g),
+                ptr(self._out_lam_w), ptr(self._out_lam_g),
+            )
+        )
+
+    def solve(
+        self,
+        state: Sequence[float] | np.ndarray,
+        references: np.ndarray,
+        obstacles: Sequence[Obstacle] = (),
+        previous_thrust: Sequence[float] | np.ndarray = (0.0, 0.0),
+        current_enu_m_s: Sequence[float] | np.ndarray = (0.0, 0.0),
+        elapsed_s: float = 0.0,
+    ) -> Plan:
+        """One MPC step.
+
+        ``references`` is (N+1, 4): per node ``x, y, yaw, u`` (m, m, rad, m/s). ``elapsed_s``
+        is the time since the previous call, by which the warm start is shifted.
+        """
+        t0 = time.perf_counter()
+        x = np.asarray(state, dtype=float).reshape(-1)
+        ref = np.asarray(references, dtype=float)
+        u_prev = np.asarray(previous_thrust, dtype=float).reshape(-1)
+        cur = np.asarray(current_enu_m_s, dtype=float).reshape(-1)
+        problems = []
+        if x.shape != (6,) or not np.all(np.isfinite(x)):
+            problems.append(f"state must be 6 finite numbers, got {x}")
+        if ref.shape != (self.steps + 1, 4) or not np.all(np.isfinite(ref)):
+            problems.append(f"references must be finite, shape {(self.steps + 1, 4)}")
+        if u_prev.shape != (2,) or not np.all(np.isfinite(u_prev)):
+            problems.append("previous thrust must be 2 finite numbers")
+        if cur.shape != (2,) or not np.all(np.isfinite(cur)):
+            problems.append("current must be 2 finite numbers")
+        for i, o in enumerate(obstacles):
+            vals = (o.x_m, o.y_m, o.vx_m_s, o.vy_m_s, o.clearance_m)
+            if not all(math.isfinite(v) for v in vals) or o.clearance_m < 0:
+                problems.append(f"obstacle {i} is not finite or has negative clearance")
+        if problems:
+            return self._fallback(elapsed_s, "invalid input: " + "; ".join(problems), t0, -1, 0)
+
+        p = self._pack(x, ref, obstacles, u_prev, cur)
+        attempts, rc = 0, -1
+        tries: list[tuple[bool, _WarmStart]] = []
+        if self._warm is not None:
+            tries.append((True, self._shifted(self._warm, elapsed_s, x)))
+        tries.append((False, self._cold_guess(x)))
+        for warm, guess in tries:
+            attempts += 1
+            rc = self._call(warm, p, guess)
+            if rc == 0 and np.all(np.isfinite(self._out_w)) and np.isfinite(self._out_f[0]):
+                return self._accept(t0, attempts, rc)
+        self._warm = None
+        code = RC_NAMES.get(rc, str(rc))
+        return self._fallback(elapsed_s, f"solver {code} after {attempts} attempt(s)", t0, rc,
+                              attempts)
+
+    def _accept(self, t0: float, attempts: int, rc: int) -> Plan:
+        X, U, S = self._split(self._out_w)
+        lo, hi = self.profile.thrust_limits_n
+        U = np.clip(U, lo, hi)
+        ws = _WarmStart(self._out_w.copy(), self._out_lam_w.copy(), self._out_lam_g.copy())
+        self._warm = ws
+        self._last_good = ws
+        return Plan(
+            thrust_n=U[0].copy(),
+            trajectory=X.copy(),
+            thrusts_n=U.copy(),
+            status=STATUS_SOLVED,
+            solver_code=rc,
+            ipopt_status=int(self.lib.seadrone_mpc_last_ipopt_status()),
+            iterations=int(self.lib.seadrone_mpc_last_iterations()),
+            solve_ms=(time.perf_counter() - t0) * 1e3,
+            attempts=attempts,
+            max_slack_m=float(S.max()) if S.size else 0.0,
+        )
+
+    def _fallback(self, elapsed_s: float, reason: str, t0: float, rc: int, attempts: int) -> Plan:
+        n, dt = self.steps, self.step_s
+        lg = self._last_good
+        if lg is not None:
+            lg.age_s += elapsed_s
+        if lg is not None and lg.age_s < n * dt:
+            X, U, _ = self._split(lg.w)
+            k = min(n - 1, int(lg.age_s // dt))
+            thrust = np.clip(U[k], *self.profile.thrust_limits_n)
+            status = STATUS_FALLBACK_SHIFTED
+            traj, thrusts = X[k:].copy(), U[k:].copy()
+        else:
+            self._last_good = None
+            thrust = np.zeros(2)
+            status = STATUS_FALLBACK_NEUTRAL
+            traj, thrusts = np.zeros((0, 6)), np.zeros((0, 2))
+        return Plan(
+            thrust_n=thrust.copy(),
+            trajectory=traj,
+            thrusts_n=thrusts,
+            status=status,
+            solver_code=rc,
+            ipopt_status=int(self.lib.seadrone_mpc_last_ipopt_status()),
+            iterations=max(0, int(self.lib.seadrone_mpc_last_iterations())),
+            solve_ms=(time.perf_counter() - t0) * 1e3,
+            attempts=attempts,
+            reason=reason,
+        )
