@@ -11,6 +11,7 @@ and nothing else is done with it.
 
 from __future__ import annotations
 
+import difflib
 import math
 import tomllib
 from collections.abc import Mapping
@@ -71,7 +72,9 @@ class Table:
         self._used.add(name)
         if name not in self.data:
             if required:
-                raise self.error(name, "missing")
+                typo = difflib.get_close_matches(name, [k for k in self.data if k not in self._used], 1)
+                hint = f" (found unknown key {typo[0]!r}: a typo?)" if typo else ""
+                raise self.error(name, "missing" + hint)
             return None
         return self.data[name]
 

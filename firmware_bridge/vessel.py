@@ -140,7 +140,10 @@ class PwmMap:
 
     def command(self, pwm_us: float) -> float:
         p = float(pwm_us)
-        span = (self.max_us - self.neutral_us) if p >= self.neutral_us else (self.neutral_us - self.min_us)
+        span = (
+            (self.max_us - self.neutral_us) if p >= self.neutral_us
+            else (self.neutral_us - self.min_us)
+        )
         return min(1.0, max(-1.0, (p - self.neutral_us) / span))
 
 

@@ -427,6 +427,7 @@ static void seadrone_add_warm_options(IpoptProblem ipopt) {
   if (!seadrone_warm_mode) return;
   AddIpoptIntOption(ipopt, "max_iter", 100);
   AddIpoptStrOption(ipopt, "warm_start_init_point", "yes");
+  AddIpoptStrOption(ipopt, "mu_strategy", "adaptive");
   AddIpoptNumOption(ipopt, "mu_init", 0.0001);
   AddIpoptNumOption(ipopt, "warm_start_bound_push", 1e-06);
   AddIpoptNumOption(ipopt, "warm_start_mult_bound_push", 1e-06);
@@ -132573,7 +132574,7 @@ CASADI_SYMBOL_EXPORT int mpc_ipopt_work_bytes(casadi_int *sz_arg, casadi_int* sz
 #define SEADRONE_MPC_N_W 266
 #define SEADRONE_MPC_N_G 226
 #define SEADRONE_MPC_N_P 141
-#define SEADRONE_MPC_MANIFEST_ID "aadfb56719346a44"
+#define SEADRONE_MPC_MANIFEST_ID "f18ba3bb140b71ae"
 
 /* ---- seadrone: the C API (declared in seadrone_mpc.h) ---- */
 static const casadi_real* seadrone_arg[12];

@@ -23,9 +23,12 @@ from dataclasses import dataclass, field
 import numpy as np
 
 
+DEFAULT_CRUISE_SPEED_M_S = 1.5
+
+
 @dataclass(frozen=True)
 class GuidanceConfig:
-    cruise_speed_m_s: float = 1.5
+    cruise_speed_m_s: float = DEFAULT_CRUISE_SPEED_M_S
     accel_m_s2: float = 0.3
     decel_m_s2: float = 0.2
     corner_speed_ratio_min: float = 0.3

@@ -265,6 +265,15 @@ class MpcSolver:
         for j, o in enumerate(chosen):
             obs[j] = (o.x_m, o.y_m, o.vx_m_s, o.vy_m_s, o.clearance_m)
         p[m.block("parameters", "obstacles")] = obs.reshape(-1)
+        # Inert slots leave the problem: their slacks are fixed at zero (Ipopt then drops
+        # them) and their separation rows lose their bound, so they cost no barrier terms.
+        active = np.zeros(self.slots, dtype=bool)
+        active[: len(chosen)] = True
+        act = np.tile(active, self.steps)
+        sl = m.block("variables", "slacks")
+        self._ubw[sl] = np.where(act, INF, 0.0)
+        sep = m.block("constraints", "separation")
+        self._lbg[sep] = np.where(act, 0.0, -INF)
         return p
 
     def _split(self, w: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -1,0 +1,164 @@
+"""The codec layer: pymavlink's generated MAVLink 2 class (ardupilotmega dialect), signing
+keys, and the .tlog record format. No I/O here, no globals: each user owns its codec objects.
+
+We import the generated dialect module directly instead of going through ``mavutil``,
+whose dialect and protocol version are process-wide globals chosen by ``MAVLINK20`` in the
+environment.
+"""
+
+from __future__ import annotations
+
+import struct
+import time
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from typing import Any, BinaryIO, TypeAlias
+
+from pymavlink.dialects.v20 import ardupilotmega as mavlink2
+
+#: A decoded or to-be-encoded MAVLink message (``mavlink2.MAVLink_message``). pymavlink
+#: ships no type information, so for mypy this is ``Any``.
+Message: TypeAlias = Any
+MAVLink = mavlink2.MAVLink
+
+SIGNING_KEY_BYTES = 32
+#: MAVLink 2 signing timestamps count 10 us ticks since 2015-01-01T00:00:00Z.
+_SIGNING_EPOCH_UNIX_S = 1420070400
+
+
+class SigningKeyError(ValueError):
+    """A signing key file is missing or is not exactly 32 bytes."""
+
+
+def load_signing_key(path: str | Path) -> bytes:
+    """Read a raw 32-byte MAVLink 2 signing key (create one with
+    ``head -c 32 /dev/urandom > key.bin``)."""
+    p = Path(path)
+    try:
+        key = p.read_bytes()
+    except OSError as e:
+        raise SigningKeyError(f"{p}: cannot read signing key ({e.strerror})") from None
+    if len(key) != SIGNING_KEY_BYTES:
+        raise SigningKeyError(f"{p}: signing key must be {SIGNING_KEY_BYTES} bytes, got {len(key)}")
+    return key
+
+
+def signing_timestamp_now() -> int:
+    return int((time.time() - _SIGNING_EPOCH_UNIX_S) * 1e5)
+
+
+class _Sink:
+    """pymavlink's ``MAVLink.send`` writes to a file object; we keep the bytes instead and
+    hand them to the transport ourselves (and to the tlog)."""
+
+    def __init__(self) -> None:
+        self.last = b""
+
+    def write(self, data: bytes) -> None:
+        self.last = bytes(data)
+
+
+class Codec:
+    """One MAVLink 2 encoder/decoder pair with optional signing.
+
+    Two pymavlink objects are used, one per direction, because the encoder's sequence number
+    and signing timestamp are touched by sending threads while the I/O thread decodes.
+    ``allow_unsigned`` lists message ids accepted without a signature once a key is set.
+    """
+
+    def __init__(
+        self,
+        source_system: int,
+        source_component: int,
+        signing_key: bytes | None = None,
+        link_id: int = 0,
+        allow_unsigned: frozenset[int] = frozenset(),
+    ) -> None:
+        self._sink = _Sink()
+        self.encoder = MAVLink(self._sink, source_system, source_component)
+        self.decoder = MAVLink(None, 0, 0)
+        # robust_parsing turns garbage into BAD_DATA messages instead of exceptions.
+        self.decoder.robust_parsing = True
+        self.signed = signing_key is not None
+        if signing_key is not None:
+            if len(signing_key) != SIGNING_KEY_BYTES:
+                raise SigningKeyError(f"signing key must be {SIGNING_KEY_BYTES} bytes")
+            for mav in (self.encoder, self.decoder):
+                mav.signing.secret_key = signing_key
+                mav.signing.link_id = link_id
+                mav.signing.timestamp = signing_timestamp_now()
+            self.encoder.signing.sign_outgoing = True
+            allowed = frozenset(allow_unsigned)
+            unsigned_ok: Callable[[Any, int], bool] = lambda _mav, msg_id: msg_id in allowed  # noqa: E731
+            self.decoder.signing.allow_unsigned_callback = unsigned_ok
+
+    def encode(self, msg: Message) -> bytes:
+        """The frame for ``msg`` (advances our sequence number and signing timestamp)."""
+        if self.signed:
+            # Keep the timestamp at least at wall-clock time, as the signing spec asks.
+            self.encoder.signing.timestamp = max(
+                self.encoder.signing.timestamp, signing_timestamp_now()
+            )
+        self.encoder.send(msg)
+        return self._sink.last
+
+    def decode(self, data: bytes) -> list[Message]:
+        """All complete frames in ``data`` (plus earlier partial bytes); garbage comes out as
+        ``BAD_DATA`` messages, which the caller counts and drops."""
+        return self.decoder.parse_buffer(data) or []
+
+
+# --- .tlog: what MAVProxy and pymavlink write: 8-byte big-endian microseconds + frame ---
+
+_TLOG_STAMP = struct.Struct(">Q")
+
+
+class TlogWriter:
+    """Appends frames to a ``.tlog`` (readable by ``mavlogdump.py`` and MAVExplorer)."""
+
+    def __init__(self, path: str | Path) -> None:
+        self.path = Path(path)
+        self._file: BinaryIO | None = self.path.open("wb")
+
+    def write(self, frame: bytes, unix_time_s: float | None = None) -> None:
+        if self._file is None:
+            return
+        t = time.time() if unix_time_s is None else unix_time_s
+        self._file.write(_TLOG_STAMP.pack(int(t * 1e6)) + frame)
+
+    def close(self) -> None:
+        f, self._file = self._file, None
+        if f is not None:
+            f.close()
+
+
+def read_tlog(path: str | Path) -> Iterator[tuple[float, Message]]:
+    """(unix time s, message) for every frame in a ``.tlog``, in order. Frames are parsed
+    without checking signatures (a log reader has no reason to refuse them)."""
+    data = Path(path).read_bytes()
+    parser = MAVLink(None, 0, 0)
+    parser.robust_parsing = True
+    i = 0
+    while i + _TLOG_STAMP.size < len(data):
+        (stamp_us,) = _TLOG_STAMP.unpack_from(data, i)
+        i += _TLOG_STAMP.size
+        frame_len = frame_length(data, i)
+        if frame_len <= 0 or i + frame_len > len(data):
+            return
+        for msg in parser.parse_buffer(data[i : i + frame_len]) or []:
+            if msg.get_type() != "BAD_DATA":
+                yield stamp_us * 1e-6, msg
+        i += frame_len
+
+
+def frame_length(data: bytes, start: int) -> int:
+    """Length of the MAVLink frame starting at ``data[start]`` (0 if it is not a frame)."""
+    if start + 3 > len(data):
+        return 0
+    magic, payload_len, incompat = data[start], data[start + 1], data[start + 2]
+    if magic == mavlink2.PROTOCOL_MARKER_V2:
+        signed = bool(incompat & mavlink2.MAVLINK_IFLAG_SIGNED)
+        return 10 + payload_len + 2 + (mavlink2.MAVLINK_SIGNATURE_BLOCK_LEN if signed else 0)
+    if magic == mavlink2.PROTOCOL_MARKER_V1:
+        return 6 + payload_len + 2
+    return 0

@@ -1,0 +1,127 @@
+"""The controller: guidance + obstacle slots + the generated MPC, one ``step`` per period.
+
+``plan = controller.step(state, t_s, obstacles)`` is the whole loop body on the Pi and in
+simulation alike. Obstacles arrive as :class:`Vessel` (centre, ENU velocity, radius); the
+controller turns each into an OCP slot whose clearance is own radius + vessel radius +
+required separation + a planning margin, so the soft constraint's small give never eats
+into the separation the user declared.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from seadrone.firmware_bridge.settings import Table
+from seadrone.firmware_bridge.vessel import VesselProfile
+
+from .guidance import DEFAULT_CRUISE_SPEED_M_S, GuidanceConfig, RouteGuidance
+from .planner import STARBOARD, PlannerConfig, deflect_reference
+from .scenario import Scenario
+from .solver import MpcSolver, Obstacle, Plan
+
+
+@dataclass(frozen=True)
+class ControllerConfig:
+    """Run-time settings (``[controller]`` in a scenario or a runtime config)."""
+
+    control_period_s: float = 0.1
+    cruise_speed_m_s: float = DEFAULT_CRUISE_SPEED_M_S
+    accel_m_s2: float = 0.3
+    decel_m_s2: float = 0.2
+    corner_speed_ratio_min: float = 0.3
+    arrival_radius_m: float = 1.5
+    planning_margin_m: float = 0.5
+    reference_margin_m: float = 1.0
+    rest_speed_m_s: float = 0.05
+    rest_yaw_rate_deg_s: float = 1.0
+    weights: dict[str, float] = field(default_factory=dict)
+
+    def guidance(self) -> GuidanceConfig:
+        return GuidanceConfig(
+            cruise_speed_m_s=self.cruise_speed_m_s,
+            accel_m_s2=self.accel_m_s2,
+            decel_m_s2=self.decel_m_s2,
+            corner_speed_ratio_min=self.corner_speed_ratio_min,
+            arrival_radius_m=self.arrival_radius_m,
+        )
+
+
+_MAY_BE_ZERO = frozenset({"planning_margin_m", "reference_margin_m"})
+
+
+def parse_controller_config(data: Mapping[str, Any], source: str | Path,
+                            prefix: str = "controller") -> ControllerConfig:
+    t = Table(data, source, prefix)
+    values: dict[str, Any] = {}
+    for f in fields(ControllerConfig):
+        if f.name == "weights":
+            continue
+        default = getattr(ControllerConfig, f.name)
+        if f.name in _MAY_BE_ZERO:
+            values[f.name] = t.number(f.name, default, minimum=0.0)
+        else:
+            values[f.name] = t.number(f.name, default, positive=True)
+    wt = t.table("weights")
+    values["weights"] = {k: wt.number(k, minimum=0.0) for k in wt.data}
+    wt.finish()
+    t.finish()
+    return ControllerConfig(**values)
+
+
+@dataclass(frozen=True)
+class Vessel:
+    """Another vessel or a fixed object, as the controller sees it now."""
+
+    x_m: float
+    y_m: float
+    vx_m_s: float
+    vy_m_s: float
+    radius_m: float
+
+
+@dataclass
+class Controller:
+    solver: MpcSolver
+    guidance: RouteGuidance
+    profile: VesselProfile
+    config: ControllerConfig
+    min_separation_m: float
+    _thrust_prev: np.ndarray = field(default_factory=lambda: np.zeros(2))
+    _last_t: float | None = None
+
+    @classmethod
+    def for_scenario(cls, scenario: Scenario, solver: MpcSolver,
+                     config: ControllerConfig) -> Controller:
+        wps = [(w.x_m, w.y_m, w.speed_m_s) for w in scenario.waypoints]
+        guidance = RouteGuidance.from_goal(
+            (scenario.start_state[0], scenario.start_state[1]), wps, scenario.goal.yaw_rad,
+            config.guidance(),
+        )
+        return cls(solver, guidance, scenario.profile, config, scenario.min_separation_m)
+
+    def obstacle_slots(self, vessels: Sequence[Vessel]) -> list[Obstacle]:
+        base = self.profile.hull_radius_m + self.min_separation_m + self.config.planning_margin_m
+        return [Obstacle(v.x_m, v.y_m, v.vx_m_s, v.vy_m_s, base + v.radius_m) for v in vessels]
+
+    def step(self, state: np.ndarray, t_s: float, vessels: Sequence[Vessel] = (),
+             current_enu_m_s: Sequence[float] = (0.0, 0.0)) -> Plan:
+        elapsed = 0.0 if self._last_t is None else max(0.0, t_s - self._last_t)
+        self._last_t = t_s
+        ref = self.guidance.reference(state, self.solver.steps, self.solver.step_s)
+        slots = self.obstacle_slots(vessels)
+        if slots:
+            ref = deflect_reference(ref, slots, self.solver.step_s, [STARBOARD] * len(slots),
+                                    PlannerConfig(self.config.reference_margin_m))
+        plan = self.solver.solve(state, ref, slots, self._thrust_prev, current_enu_m_s, elapsed)
+        self._thrust_prev = plan.thrust_n.copy()
+        return plan
+
+    def at_rest(self, state: np.ndarray) -> bool:
+        return (math.hypot(state[3], state[4]) <= self.config.rest_speed_m_s
+                and abs(math.degrees(state[5])) <= self.config.rest_yaw_rate_deg_s)

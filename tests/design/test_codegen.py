@@ -1,0 +1,42 @@
+"""Code generation is deterministic, and what is committed in generated/ is what it makes."""
+
+from __future__ import annotations
+
+import json
+
+from seadrone.design import codegen
+from seadrone.design.ocp import ParameterLayout, load_config
+from seadrone.generated import GENERATED_DIR
+
+FILES = ("seadrone_mpc.c", "seadrone_mpc.h", "manifest.json")
+
+
+def test_committed_generated_files_are_byte_identical_to_a_fresh_codegen(tmp_path):
+    codegen.generate(tmp_path)
+    for name in FILES:
+        fresh = (tmp_path / name).read_bytes()
+        committed = (GENERATED_DIR / name).read_bytes()
+        assert fresh == committed, f"generated/{name} is out of date: run `make codegen`"
+
+
+def test_codegen_twice_gives_the_same_bytes(tmp_path):
+    a, b = tmp_path / "a", tmp_path / "b"
+    codegen.generate(a)
+    codegen.generate(b)
+    for name in FILES:
+        assert (a / name).read_bytes() == (b / name).read_bytes()
+
+
+def test_manifest_describes_the_layout_the_ocp_uses():
+    man = json.loads((GENERATED_DIR / "manifest.json").read_text())
+    cfg = load_config()
+    lay = ParameterLayout(cfg.steps, cfg.obstacle_slots)
+    assert man["dimensions"]["n_w"] == lay.n_w
+    assert man["dimensions"]["n_p"] == lay.n_p
+    assert man["parameters"] == {k: list(v) for k, v in lay.offsets().items()}
+    assert man["horizon"]["steps"] == cfg.steps
+    src = (GENERATED_DIR / "seadrone_mpc.c").read_text()
+    assert man["manifest_id"] in src
+    assert src.count("SetIntermediateCallback(") == 1  # the iteration-count hook is in
+    for key in cfg.ipopt_warm:  # every warm option is spliced in
+        assert f'"{key}"' in src

@@ -1,0 +1,59 @@
+"""Every thesis scenario, closed loop against the truth plant, on both profiles."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from seadrone.runtime.scenario import load_scenario, with_vessel
+from seadrone.runtime.simulate import simulate
+
+THESIS = Path(__file__).resolve().parents[2] / "scenarios" / "thesis"
+FILES = sorted(THESIS.glob("*.toml"))
+
+
+@pytest.fixture(scope="module")
+def results():
+    cache: dict = {}
+
+    def run(path: Path, vessel: str):
+        key = (path.stem, vessel)
+        if key not in cache:
+            cache[key] = simulate(with_vessel(load_scenario(path), vessel)).result
+        return cache[key]
+
+    return run
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("vessel", ["thesis", "wamv"])
+@pytest.mark.parametrize("path", FILES, ids=lambda p: p.stem)
+def test_thesis_scenario_reaches_its_goal_without_collision(results, path, vessel):
+    r = results(path, vessel)
+    sc = load_scenario(path)
+    assert r["reached"], r
+    assert r["collisions"] == 0
+    assert r["solver_failures"] == 0
+    if sc.obstacles:
+        assert r["min_separation_m"] >= sc.min_separation_m
+        for o in r["obstacles"]:
+            assert o["min_separation_m"] >= sc.min_separation_m
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("vessel", ["thesis", "wamv"])
+@pytest.mark.parametrize("name", ["no_obstacle_1", "no_obstacle_2"])
+def test_no_obstacle_tests_end_within_10_cm_and_2_degrees_at_rest(results, name, vessel):
+    """The thesis reports (30.13, 40.37, 259°) for test 1; its code stalls 0.3-0.7 m off."""
+    r = results(THESIS / f"{name}.toml", vessel)
+    assert r["reached"]
+    assert r["position_error_m"] <= 0.1
+    assert r["heading_error_deg"] <= 2.0
+
+
+@pytest.mark.slow
+def test_the_crossing_vessel_is_passed_astern_on_the_own_starboard_side(results):
+    r = results(THESIS / "moving_obstacle_crossing.toml", "thesis")
+    (o,) = r["obstacles"]
+    assert o["encounter"] == "crossing_give_way"
