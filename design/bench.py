@@ -50,8 +50,9 @@ def run_bench(args: argparse.Namespace) -> int:
     ctrl = Controller.for_scenario(sc, solver, cfg)
     ocp = load_config()
     seed_opts = {k: v for k, v in ocp.ipopt_common.items() if k != "max_cpu_time"}
-    seed = build_solver(ocp, "seed_style", **{f"ipopt.{k}": v for k, v in seed_opts.items()},
-                        error_on_fail=False)
+    seed = build_solver(
+        ocp, "seed_style", **{f"ipopt.{k}": v for k, v in seed_opts.items()}, error_on_fail=False
+    )
     plant = Plant(sc.profile, np.array(sc.start_state), np.array(sc.current_enu_m_s))
     gen_ms: list[float] = []
     gen_it: list[int] = []
@@ -66,8 +67,14 @@ def run_bench(args: argparse.Namespace) -> int:
         gen_it.append(plan.iterations)
         p = solver._p.copy()  # the exact parameters the generated solver just saw
         t0 = time.perf_counter()
-        seed(x0=np.zeros(n_w), p=p, lbx=solver._lbw, ubx=solver._ubw, lbg=solver._lbg,
-             ubg=solver._ubg)
+        seed(
+            x0=np.zeros(n_w),
+            p=p,
+            lbx=solver._lbw,
+            ubx=solver._ubw,
+            lbg=solver._lbg,
+            ubg=solver._ubg,
+        )
         seed_ms.append((time.perf_counter() - t0) * 1e3)
         seed_it.append(int(seed.stats()["iter_count"]))
         state = plant.step(plan.thrust_n, period)
@@ -81,15 +88,23 @@ def run_bench(args: argparse.Namespace) -> int:
         "obstacle_slots": solver.slots,
         "obstacle_slots_active": min(len(sc.obstacles), solver.slots),
         "stacks": stacks,
-        "speedup_median": round(stacks["seed_style"]["median_ms"] / stacks["generated"]["median_ms"], 2),
-        "machine": {"cpu": platform.processor() or platform.machine(), "python": platform.python_version(),
-                    "casadi": ca.__version__},
+        "speedup_median": round(
+            stacks["seed_style"]["median_ms"] / stacks["generated"]["median_ms"], 2
+        ),
+        "machine": {
+            "cpu": platform.processor() or platform.machine(),
+            "python": platform.python_version(),
+            "casadi": ca.__version__,
+        },
     }
-    print(f"bench: {sc.name}, N = {solver.steps}, {out['obstacle_slots_active']} obstacle slot(s) active")
+    active = out["obstacle_slots_active"]
+    print(f"bench: {sc.name}, N = {solver.steps}, {active} obstacle slot(s) active")
     print(f"{'stack':<12} {'median_ms':>10} {'p99_ms':>10} {'max_ms':>10} {'iters':>8}")
     for name, st in stacks.items():
-        print(f"{name:<12} {st['median_ms']:>10.3f} {st['p99_ms']:>10.3f} {st['max_ms']:>10.3f} "
-              f"{st['iterations_mean']:>8}")
+        print(
+            f"{name:<12} {st['median_ms']:>10.3f} {st['p99_ms']:>10.3f} {st['max_ms']:>10.3f} "
+            f"{st['iterations_mean']:>8}"
+        )
     print(f"speed-up (median): {out['speedup_median']}x")
     if args.json:
         write_json_atomic(args.json, out)

@@ -42,7 +42,9 @@ THRUST_NAMES = ("port", "starboard")
 
 def ipopt_options(cfg: OcpConfig) -> dict[str, Any]:
     """Options for CasADi's nlpsol (the cold set; warm extras are spliced in)."""
-    opts: dict[str, Any] = {f"ipopt.{k}": v for k, v in {**cfg.ipopt_common, **cfg.ipopt_cold}.items()}
+    opts: dict[str, Any] = {
+        f"ipopt.{k}": v for k, v in {**cfg.ipopt_common, **cfg.ipopt_cold}.items()
+    }
     opts["print_time"] = False
     # Without error_on_fail the generated function returns 0 even when Ipopt fails.
     opts["error_on_fail"] = True
@@ -243,8 +245,8 @@ def generate(out_dir: Path = GENERATED_DIR, cfg: OcpConfig | None = None) -> dic
     # Warm options must come after CasADi's AddIpopt*Option calls, which follow presolve.
     src = _splice(
         src,
-        "  AddIpoptStrOption(d->ipopt, \"linear_solver\",\"mumps\");\n  casadi_ipopt_solve(d);",
-        "  AddIpoptStrOption(d->ipopt, \"linear_solver\",\"mumps\");\n"
+        '  AddIpoptStrOption(d->ipopt, "linear_solver","mumps");\n  casadi_ipopt_solve(d);',
+        '  AddIpoptStrOption(d->ipopt, "linear_solver","mumps");\n'
         "  seadrone_add_warm_options(d->ipopt);\n"
         "  casadi_ipopt_solve(d);",
     )
@@ -256,7 +258,10 @@ def generate(out_dir: Path = GENERATED_DIR, cfg: OcpConfig | None = None) -> dic
     dims = dict(NW=lay.n_w, NG=lay.n_g, NP=lay.n_p, N=cfg.steps, K=cfg.obstacle_slots)
     header = _fill(HEADER_TEMPLATE, **dims)
     body_hash = hashlib.sha256(src.encode()).hexdigest()[:16]
-    src += "\n#define SEADRONE_MPC_N_W {NW}\n#define SEADRONE_MPC_N_G {NG}\n#define SEADRONE_MPC_N_P {NP}\n".format(**dims)
+    src += "\n" + "".join(
+        f"#define SEADRONE_MPC_{name} {dims[key]}\n"
+        for name, key in (("N_W", "NW"), ("N_G", "NG"), ("N_P", "NP"))
+    )
     src += f'#define SEADRONE_MPC_MANIFEST_ID "{body_hash}"\n'
     src += _fill(
         API_TEMPLATE,

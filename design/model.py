@@ -79,5 +79,6 @@ def discrete_dynamics(dt_s: float, substeps: int = 1) -> ca.Function:
     xn = x
     for _ in range(substeps):
         xn = rk4(xn, thrust, current, model, h)
-    return ca.Function("F", [x, thrust, current, model], [xn], ["x", "thrust", "current", "model"],
-                       ["x_next"])
+    return ca.Function(
+        "F", [x, thrust, current, model], [xn], ["x", "thrust", "current", "model"], ["x_next"]
+    )

@@ -72,7 +72,9 @@ class Table:
         self._used.add(name)
         if name not in self.data:
             if required:
-                typo = difflib.get_close_matches(name, [k for k in self.data if k not in self._used], 1)
+                typo = difflib.get_close_matches(
+                    name, [k for k in self.data if k not in self._used], 1
+                )
                 hint = f" (found unknown key {typo[0]!r}: a typo?)" if typo else ""
                 raise self.error(name, "missing" + hint)
             return None
@@ -110,8 +112,14 @@ class Table:
             return None
         return self.number(name, **limits)
 
-    def integer(self, name: str, default: int | None = None, *, minimum: int | None = None,
-                maximum: int | None = None) -> int:
+    def integer(
+        self,
+        name: str,
+        default: int | None = None,
+        *,
+        minimum: int | None = None,
+        maximum: int | None = None,
+    ) -> int:
         value = self._get(name, required=default is None)
         if value is None:
             assert default is not None
@@ -124,8 +132,9 @@ class Table:
             raise self.error(name, f"must be <= {maximum}, got {value!r}")
         return int(value)
 
-    def string(self, name: str, default: str | None = None, *,
-               choices: tuple[str, ...] | None = None) -> str:
+    def string(
+        self, name: str, default: str | None = None, *, choices: tuple[str, ...] | None = None
+    ) -> str:
         value = self._get(name, required=default is None)
         if value is None:
             assert default is not None

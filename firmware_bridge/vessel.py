@@ -141,7 +141,8 @@ class PwmMap:
     def command(self, pwm_us: float) -> float:
         p = float(pwm_us)
         span = (
-            (self.max_us - self.neutral_us) if p >= self.neutral_us
+            (self.max_us - self.neutral_us)
+            if p >= self.neutral_us
             else (self.neutral_us - self.min_us)
         )
         return min(1.0, max(-1.0, (p - self.neutral_us) / span))
@@ -230,7 +231,8 @@ def load_profile(
     path = resolve_profile_path(name_or_path)
     if not path.exists() and "/" not in name_or_path and not name_or_path.endswith(".toml"):
         raise SettingsError(
-            override_source or path, "vessel",
+            override_source or path,
+            "vessel",
             f"unknown profile {name_or_path!r} (have: {', '.join(available_profiles())})",
         )
     data = load_toml(path)

@@ -55,8 +55,9 @@ class ControllerConfig:
 _MAY_BE_ZERO = frozenset({"planning_margin_m", "reference_margin_m"})
 
 
-def parse_controller_config(data: Mapping[str, Any], source: str | Path,
-                            prefix: str = "controller") -> ControllerConfig:
+def parse_controller_config(
+    data: Mapping[str, Any], source: str | Path, prefix: str = "controller"
+) -> ControllerConfig:
     t = Table(data, source, prefix)
     values: dict[str, Any] = {}
     for f in fields(ControllerConfig):
@@ -96,11 +97,14 @@ class Controller:
     _last_t: float | None = None
 
     @classmethod
-    def for_scenario(cls, scenario: Scenario, solver: MpcSolver,
-                     config: ControllerConfig) -> Controller:
+    def for_scenario(
+        cls, scenario: Scenario, solver: MpcSolver, config: ControllerConfig
+    ) -> Controller:
         wps = [(w.x_m, w.y_m, w.speed_m_s) for w in scenario.waypoints]
         guidance = RouteGuidance.from_goal(
-            (scenario.start_state[0], scenario.start_state[1]), wps, scenario.goal.yaw_rad,
+            (scenario.start_state[0], scenario.start_state[1]),
+            wps,
+            scenario.goal.yaw_rad,
             config.guidance(),
         )
         return cls(solver, guidance, scenario.profile, config, scenario.min_separation_m)
@@ -109,19 +113,31 @@ class Controller:
         base = self.profile.hull_radius_m + self.min_separation_m + self.config.planning_margin_m
         return [Obstacle(v.x_m, v.y_m, v.vx_m_s, v.vy_m_s, base + v.radius_m) for v in vessels]
 
-    def step(self, state: np.ndarray, t_s: float, vessels: Sequence[Vessel] = (),
-             current_enu_m_s: Sequence[float] = (0.0, 0.0)) -> Plan:
+    def step(
+        self,
+        state: np.ndarray,
+        t_s: float,
+        vessels: Sequence[Vessel] = (),
+        current_enu_m_s: Sequence[float] = (0.0, 0.0),
+    ) -> Plan:
         elapsed = 0.0 if self._last_t is None else max(0.0, t_s - self._last_t)
         self._last_t = t_s
         ref = self.guidance.reference(state, self.solver.steps, self.solver.step_s)
         slots = self.obstacle_slots(vessels)
         if slots:
-            ref = deflect_reference(ref, slots, self.solver.step_s, [STARBOARD] * len(slots),
-                                    PlannerConfig(self.config.reference_margin_m))
+            ref = deflect_reference(
+                ref,
+                slots,
+                self.solver.step_s,
+                [STARBOARD] * len(slots),
+                PlannerConfig(self.config.reference_margin_m),
+            )
         plan = self.solver.solve(state, ref, slots, self._thrust_prev, current_enu_m_s, elapsed)
         self._thrust_prev = plan.thrust_n.copy()
         return plan
 
     def at_rest(self, state: np.ndarray) -> bool:
-        return (math.hypot(state[3], state[4]) <= self.config.rest_speed_m_s
-                and abs(math.degrees(state[5])) <= self.config.rest_yaw_rate_deg_s)
+        return (
+            math.hypot(state[3], state[4]) <= self.config.rest_speed_m_s
+            and abs(math.degrees(state[5])) <= self.config.rest_yaw_rate_deg_s
+        )

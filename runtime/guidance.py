@@ -22,7 +22,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-
 DEFAULT_CRUISE_SPEED_M_S = 1.5
 
 
@@ -62,7 +61,9 @@ class RouteGuidance:
             if np.hypot(*(pts[i] - pts[keep[-1]])) > 1e-6:
                 keep.append(i)
         speeds = np.asarray(self.leg_speeds_m_s, dtype=float)
-        self.leg_speeds_m_s = np.array([speeds[i - 1] for i in keep[1:]]) if len(keep) > 1 else np.zeros(0)
+        self.leg_speeds_m_s = (
+            np.array([speeds[i - 1] for i in keep[1:]]) if len(keep) > 1 else np.zeros(0)
+        )
         self.points = pts[keep]
         d = np.diff(self.points, axis=0)
         self._lengths = np.hypot(d[:, 0], d[:, 1])
@@ -71,8 +72,13 @@ class RouteGuidance:
         self._build_speed_profile()
 
     @classmethod
-    def from_goal(cls, start_xy: tuple[float, float], waypoints: list[tuple[float, float, float | None]],
-                  goal_yaw_rad: float | None, config: GuidanceConfig) -> RouteGuidance:
+    def from_goal(
+        cls,
+        start_xy: tuple[float, float],
+        waypoints: list[tuple[float, float, float | None]],
+        goal_yaw_rad: float | None,
+        config: GuidanceConfig,
+    ) -> RouteGuidance:
         pts = [start_xy] + [(x, y) for x, y, _ in waypoints]
         speeds = [config.cruise_speed_m_s if s is None else s for _, _, s in waypoints]
         return cls(np.array(pts), np.array(speeds), goal_yaw_rad, config)
@@ -92,7 +98,9 @@ class RouteGuidance:
         if len(self._lengths) == 0:
             self._vmax = np.zeros(n)
             return
-        leg = np.clip(np.searchsorted(self._cum, self._grid, side="right") - 1, 0, len(self._lengths) - 1)
+        leg = np.clip(
+            np.searchsorted(self._cum, self._grid, side="right") - 1, 0, len(self._lengths) - 1
+        )
         v = self.leg_speeds_m_s[leg].copy()
         for i in range(1, len(self.points) - 1):  # corner limits at interior vertices
             turn = abs(math.remainder(self._headings[i] - self._headings[i - 1], 2 * math.pi))
@@ -125,7 +133,11 @@ class RouteGuidance:
             return RouteProgress(0.0, 0.0, 0, 0.0)
         best = (math.inf, self._s, 0, 0.0)
         p = np.array([x, y])
-        first = int(np.clip(np.searchsorted(self._cum, self._s, side="right") - 1, 0, len(self._lengths) - 1))
+        first = int(
+            np.clip(
+                np.searchsorted(self._cum, self._s, side="right") - 1, 0, len(self._lengths) - 1
+            )
+        )
         for i in range(first, len(self._lengths)):
             a, b = self.points[i], self.points[i + 1]
             t = float(np.clip(np.dot(p - a, b - a) / self._lengths[i] ** 2, 0.0, 1.0))
@@ -146,7 +158,10 @@ class RouteGuidance:
         self._s = prog.along_m
         gx, gy = self.goal_xy
         dist_goal = math.hypot(gx - x, gy - y)
-        if dist_goal < self.config.arrival_radius_m and prog.remaining_m < self.config.arrival_radius_m:
+        if (
+            dist_goal < self.config.arrival_radius_m
+            and prog.remaining_m < self.config.arrival_radius_m
+        ):
             self._arrived = True
         elif dist_goal > 2 * self.config.arrival_radius_m:
             self._arrived = False

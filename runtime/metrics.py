@@ -35,8 +35,17 @@ class History:
     cross_track_m: list[float] = field(default_factory=list)
     obstacles_xy: list[np.ndarray] = field(default_factory=list)  # (n_obs, 2) per row
 
-    def add(self, t_s: float, state: np.ndarray, thrust_n: np.ndarray, solve_ms: float,
-            status: str, iterations: int, cross_track_m: float, obstacles_xy: np.ndarray) -> None:
+    def add(
+        self,
+        t_s: float,
+        state: np.ndarray,
+        thrust_n: np.ndarray,
+        solve_ms: float,
+        status: str,
+        iterations: int,
+        cross_track_m: float,
+        obstacles_xy: np.ndarray,
+    ) -> None:
         self.t_s.append(t_s)
         self.states.append(np.asarray(state, dtype=float).copy())
         self.thrusts_n.append(np.asarray(thrust_n, dtype=float).copy())
@@ -76,8 +85,14 @@ def within_goal(scenario: Scenario, state: np.ndarray) -> bool:
     )
 
 
-def result_json(scenario: Scenario, history: History, mode: str, reached: bool,
-                time_to_goal_s: float | None, extra: dict[str, Any] | None = None) -> dict[str, Any]:
+def result_json(
+    scenario: Scenario,
+    history: History,
+    mode: str,
+    reached: bool,
+    time_to_goal_s: float | None,
+    extra: dict[str, Any] | None = None,
+) -> dict[str, Any]:
     states = np.array(history.states) if history.states else np.array([scenario.start_state])
     final = states[-1]
     pos_err, head_err = goal_errors(scenario, final)
@@ -104,19 +119,26 @@ def result_json(scenario: Scenario, history: History, mode: str, reached: bool,
             rel = math.atan2(obs_xy[k, j, 1] - s[1], obs_xy[k, j, 0] - s[0]) - s[2]
             side = "port" if math.remainder(rel, 2 * math.pi) > 0 else "starboard"
             encounter = classify_encounter(
-                (start[0], start[1]), route_yaw, _route_speed(scenario), (o.x_m, o.y_m),
+                (start[0], start[1]),
+                route_yaw,
+                _route_speed(scenario),
+                (o.x_m, o.y_m),
                 o.velocity_enu_m_s,
             )
-            obstacles_out.append({
-                "index": j,
-                "min_separation_m": round(float(sep_all[k, j]), 3),
-                "cpa_time_s": round(float(history.t_s[k]), 2),
-                "encounter": encounter,
-                "own_side": side,
-            })
+            obstacles_out.append(
+                {
+                    "index": j,
+                    "min_separation_m": round(float(sep_all[k, j]), 3),
+                    "cpa_time_s": round(float(history.t_s[k]), 2),
+                    "encounter": encounter,
+                    "own_side": side,
+                }
+            )
         overall_min = round(float(sep_all.min()), 3)
     xy = states[:, :2]
-    path_len = float(np.sum(np.hypot(*np.diff(np.vstack([scenario.start_state[:2], xy]), axis=0).T)))
+    path_len = float(
+        np.sum(np.hypot(*np.diff(np.vstack([scenario.start_state[:2], xy]), axis=0).T))
+    )
     failures = sum(1 for s in history.statuses if s != "solved")
     out: dict[str, Any] = {
         "scenario": scenario.name,
@@ -170,14 +192,18 @@ def write_csv_atomic(path: str | Path, history: History) -> None:
     fd, tmp = tempfile.mkstemp(dir=p.parent, prefix=f".{p.name}.")
     try:
         with os.fdopen(fd, "w") as f:
-            f.write("t_s,x_m,y_m,yaw_deg,u_m_s,v_m_s,r_deg_s,thrust_port_n,thrust_starboard_n,"
-                    "solve_ms,status,iterations,cross_track_m\n")
+            f.write(
+                "t_s,x_m,y_m,yaw_deg,u_m_s,v_m_s,r_deg_s,thrust_port_n,thrust_starboard_n,"
+                "solve_ms,status,iterations,cross_track_m\n"
+            )
             for i, t in enumerate(history.t_s):
                 s, u = history.states[i], history.thrusts_n[i]
-                f.write(f"{t:.2f},{s[0]:.4f},{s[1]:.4f},{math.degrees(s[2]):.3f},{s[3]:.4f},"
-                        f"{s[4]:.4f},{math.degrees(s[5]):.4f},{u[0]:.2f},{u[1]:.2f},"
-                        f"{history.solve_ms[i]:.3f},{history.statuses[i]},"
-                        f"{history.iterations[i]},{history.cross_track_m[i]:.4f}\n")
+                f.write(
+                    f"{t:.2f},{s[0]:.4f},{s[1]:.4f},{math.degrees(s[2]):.3f},{s[3]:.4f},"
+                    f"{s[4]:.4f},{math.degrees(s[5]):.4f},{u[0]:.2f},{u[1]:.2f},"
+                    f"{history.solve_ms[i]:.3f},{history.statuses[i]},"
+                    f"{history.iterations[i]},{history.cross_track_m[i]:.4f}\n"
+                )
         os.replace(tmp, p)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)

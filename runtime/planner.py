@@ -35,8 +35,13 @@ class PlannerConfig:
     centre_line_band_m: float = 0.5  # closer than this to the centre line: use the preference
 
 
-def deflect_reference(ref: np.ndarray, obstacles: Sequence[Obstacle], step_s: float,
-                      sides: Sequence[int], config: PlannerConfig) -> np.ndarray:
+def deflect_reference(
+    ref: np.ndarray,
+    obstacles: Sequence[Obstacle],
+    step_s: float,
+    sides: Sequence[int],
+    config: PlannerConfig,
+) -> np.ndarray:
     """Return a copy of ``ref`` (rows x, y, yaw, u) bent around ``obstacles``.
 
     ``sides[j]`` is +1 (alter to starboard of obstacle j) or -1 (to port).

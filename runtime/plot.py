@@ -42,7 +42,7 @@ def plot_run(scenario: Scenario, history: History, path: str | Path, title: str 
         obs = np.array([h[j] for h in history.obstacles_xy]) if history.obstacles_xy else None
         if obs is not None and o.speed_m_s > 0:
             ax.plot(obs[:, 0], obs[:, 1], "r--", lw=1)
-        x0, y0 = (obs[-1] if obs is not None and o.speed_m_s > 0 else (o.x_m, o.y_m))
+        x0, y0 = obs[-1] if obs is not None and o.speed_m_s > 0 else (o.x_m, o.y_m)
         ax.add_patch(plt.Circle((o.x_m, o.y_m), o.radius_m, color="r", alpha=0.5))
         clear = o.radius_m + own_r + scenario.min_separation_m
         ax.add_patch(plt.Circle((x0, y0), clear, color="r", fill=False, ls="--", lw=0.8))
@@ -50,8 +50,16 @@ def plot_run(scenario: Scenario, history: History, path: str | Path, title: str 
     ax.plot([gx], [gy], "g*", ms=12, label="goal")
     step = max(1, len(states) // 25)
     for s in states[::step]:
-        ax.arrow(s[0], s[1], 1.5 * math.cos(s[2]), 1.5 * math.sin(s[2]), head_width=0.6,
-                 color="b", alpha=0.4, length_includes_head=True)
+        ax.arrow(
+            s[0],
+            s[1],
+            1.5 * math.cos(s[2]),
+            1.5 * math.sin(s[2]),
+            head_width=0.6,
+            color="b",
+            alpha=0.4,
+            length_includes_head=True,
+        )
     ax.set_aspect("equal")
     ax.set_xlabel("east x [m]")
     ax.set_ylabel("north y [m]")

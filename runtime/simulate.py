@@ -47,14 +47,16 @@ def controller_config(scenario: Scenario) -> ControllerConfig:
     return parse_controller_config(scenario.controller, scenario.source)
 
 
-def simulate(scenario: Scenario, solver: MpcSolver | None = None,
-             config: ControllerConfig | None = None) -> SimulationRun:
+def simulate(
+    scenario: Scenario, solver: MpcSolver | None = None, config: ControllerConfig | None = None
+) -> SimulationRun:
     cfg = config or controller_config(scenario)
     solver = solver or MpcSolver.load(scenario.profile, weights=cfg.weights or None)
     solver.reset()
     ctrl = Controller.for_scenario(scenario, solver, cfg)
-    plant = Plant(scenario.profile, np.array(scenario.start_state),
-                  np.array(scenario.current_enu_m_s))
+    plant = Plant(
+        scenario.profile, np.array(scenario.start_state), np.array(scenario.current_enu_m_s)
+    )
     history = History()
     period = cfg.control_period_s
     steps = int(round(scenario.duration_s / period))
@@ -66,8 +68,9 @@ def simulate(scenario: Scenario, solver: MpcSolver | None = None,
         t_next = (k + 1) * period
         cross = ctrl.guidance.progress(state[0], state[1]).cross_track_m
         obs_xy = np.array([o.position_at(t_next) for o in scenario.obstacles]).reshape(-1, 2)
-        history.add(t_next, state, plan.thrust_n, plan.solve_ms, plan.status, plan.iterations,
-                    cross, obs_xy)
+        history.add(
+            t_next, state, plan.thrust_n, plan.solve_ms, plan.status, plan.iterations, cross, obs_xy
+        )
         if within_goal(scenario, state) and ctrl.at_rest(state):
             reached, t_goal = True, t_next
             break

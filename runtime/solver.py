@@ -188,8 +188,11 @@ class MpcSolver:
                 f"{lib_path}: built from solver {lib_id}, manifest says "
                 f"{man.data['manifest_id']} (run `make build`)"
             )
-        for name, fn in (("n_w", lib.seadrone_mpc_n_w), ("n_g", lib.seadrone_mpc_n_g),
-                         ("n_p", lib.seadrone_mpc_n_p)):
+        for name, fn in (
+            ("n_w", lib.seadrone_mpc_n_w),
+            ("n_g", lib.seadrone_mpc_n_g),
+            ("n_p", lib.seadrone_mpc_n_p),
+        ):
             if fn() != man.dim(name):
                 raise SolverLoadError(f"{lib_path}: {name} = {fn()}, manifest says {man.dim(name)}")
         w = man.weights
@@ -260,8 +263,9 @@ class MpcSolver:
         obs = np.zeros((self.slots, 5))
         obs[:, 0] = state[0] + INERT_OFFSET_M
         obs[:, 1] = state[1] + INERT_OFFSET_M
-        chosen = sorted(obstacles, key=lambda o: math.hypot(o.x_m - state[0], o.y_m - state[1])
-                        - o.clearance_m)[: self.slots]
+        chosen = sorted(
+            obstacles, key=lambda o: math.hypot(o.x_m - state[0], o.y_m - state[1]) - o.clearance_m
+        )[: self.slots]
         for j, o in enumerate(chosen):
             obs[j] = (o.x_m, o.y_m, o.vx_m_s, o.vy_m_s, o.clearance_m)
         p[m.block("parameters", "obstacles")] = obs.reshape(-1)
@@ -336,10 +340,20 @@ class MpcSolver:
 
         return int(
             self.lib.seadrone_mpc_solve(
-                1 if warm else 0, ptr(p), ptr(guess.w), ptr(guess.lam_w), ptr(guess.lam_g),
-                ptr(self._lbw), ptr(self._ubw), ptr(self._lbg), ptr(self._ubg),
-                ptr(self._out_w), ptr(self._out_f), ptr(self._out_g),
-                ptr(self._out_lam_w), ptr(self._out_lam_g),
+                1 if warm else 0,
+                ptr(p),
+                ptr(guess.w),
+                ptr(guess.lam_w),
+                ptr(guess.lam_g),
+                ptr(self._lbw),
+                ptr(self._ubw),
+                ptr(self._lbg),
+                ptr(self._ubg),
+                ptr(self._out_w),
+                ptr(self._out_f),
+                ptr(self._out_g),
+                ptr(self._out_lam_w),
+                ptr(self._out_lam_g),
             )
         )
 
@@ -391,8 +405,9 @@ class MpcSolver:
                 return self._accept(t0, attempts, rc)
         self._warm = None
         code = RC_NAMES.get(rc, str(rc))
-        return self._fallback(elapsed_s, f"solver {code} after {attempts} attempt(s)", t0, rc,
-                              attempts)
+        return self._fallback(
+            elapsed_s, f"solver {code} after {attempts} attempt(s)", t0, rc, attempts
+        )
 
     def _accept(self, t0: float, attempts: int, rc: int) -> Plan:
         X, U, S = self._split(self._out_w)

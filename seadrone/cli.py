@@ -28,13 +28,17 @@ def _summary(r: dict) -> str:  # type: ignore[type-arg]
     sep = "-" if r["min_separation_m"] is None else f"{r['min_separation_m']:.2f}"
     head = "-" if r["heading_error_deg"] is None else f"{r['heading_error_deg']:.2f}"
     ttg = "-" if r["time_to_goal_s"] is None else f"{r['time_to_goal_s']:.1f}"
-    return (f"{r['scenario']:<38} {r['profile']:<7} {str(r['reached']):<7} {ttg:>7} "
-            f"{r['position_error_m']:>7.3f} {head:>7} {sep:>7} {r['collisions']:>4} "
-            f"{r['solve_ms']['median']:>7.2f} {r['solve_ms']['p99']:>7.2f} {r['solver_failures']:>5}")
+    return (
+        f"{r['scenario']:<38} {r['profile']:<7} {str(r['reached']):<7} {ttg:>7} "
+        f"{r['position_error_m']:>7.3f} {head:>7} {sep:>7} {r['collisions']:>4} "
+        f"{r['solve_ms']['median']:>7.2f} {r['solve_ms']['p99']:>7.2f} {r['solver_failures']:>5}"
+    )
 
 
-SUMMARY_HEADER = (f"{'scenario':<38} {'profile':<7} {'reached':<7} {'t_goal':>7} {'pos_m':>7} "
-                  f"{'head°':>7} {'sep_m':>7} {'coll':>4} {'med_ms':>7} {'p99_ms':>7} {'fail':>5}")
+SUMMARY_HEADER = (
+    f"{'scenario':<38} {'profile':<7} {'reached':<7} {'t_goal':>7} {'pos_m':>7} "
+    f"{'head°':>7} {'sep_m':>7} {'coll':>4} {'med_ms':>7} {'p99_ms':>7} {'fail':>5}"
+)
 
 
 def cmd_simulate(args: argparse.Namespace) -> int:
@@ -133,8 +137,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     except ModuleNotFoundError as e:
         if e.name in ("casadi", "matplotlib"):
             extra = "design" if e.name == "casadi" else "plot"
-            print(f"seadrone {args.command}: needs {e.name} (pip install 'seadrone-mpc[{extra}]')",
-                  file=sys.stderr)
+            print(
+                f"seadrone {args.command}: needs {e.name} (pip install 'seadrone-mpc[{extra}]')",
+                file=sys.stderr,
+            )
             return EXIT_MISSING_EXTRA
         raise
     except Exception as e:

@@ -25,7 +25,9 @@ REPO = Path(__file__).resolve().parents[2]
 def reference_problem(solver: MpcSolver):
     """A mid-manoeuvre problem: moving boat, goal ahead, one obstacle near the route."""
     state = np.array([2.0, 1.0, 0.4, 1.2, 0.05, 0.02])
-    g = RouteGuidance.from_goal((0.0, 0.0), [(45.0, 40.0, None)], math.radians(45), GuidanceConfig())
+    g = RouteGuidance.from_goal(
+        (0.0, 0.0), [(45.0, 40.0, None)], math.radians(45), GuidanceConfig()
+    )
     ref = g.reference(state, solver.steps, solver.step_s)
     obstacles = [Obstacle(15.0, 10.0, 0.0, 0.0, 7.5)]
     return state, ref, obstacles
@@ -44,8 +46,9 @@ def test_compiled_solver_matches_casadis_interpreted_solve(compiled):
     assert plan.ok and plan.attempts == 1  # a cold solve
     interp = build_solver(load_config(), "interpreted")
     guess = solver._cold_guess(state)
-    sol = interp(x0=guess.w, p=solver._p, lbx=solver._lbw, ubx=solver._ubw, lbg=solver._lbg,
-                 ubg=solver._ubg)
+    sol = interp(
+        x0=guess.w, p=solver._p, lbx=solver._lbw, ubx=solver._ubw, lbg=solver._lbg, ubg=solver._ubg
+    )
     assert interp.stats()["success"]
     w_interp = np.array(sol["x"]).ravel()
     np.testing.assert_allclose(solver._out_w, w_interp, atol=1e-5)
@@ -85,10 +88,20 @@ def test_the_314_build_path_compiles_and_gives_the_same_answer(compiled, tmp_pat
     root, version = _casadi_ipopt_314()
     assert version.startswith("3.14")
     out = tmp_path / "libseadrone_mpc_314.so"
-    env = dict(os.environ, IPOPT_VERSION=version, IPOPT_CFLAGS=f"-I{root / 'include'}",
-               IPOPT_LIBS=f"-L{root} -Wl,-rpath,{root} -lipopt", CFLAGS_OPT="-O1")
-    subprocess.run([str(REPO / "scripts" / "build-solver"), str(out)], check=True, env=env,
-                   capture_output=True, text=True)
+    env = dict(
+        os.environ,
+        IPOPT_VERSION=version,
+        IPOPT_CFLAGS=f"-I{root / 'include'}",
+        IPOPT_LIBS=f"-L{root} -Wl,-rpath,{root} -lipopt",
+        CFLAGS_OPT="-O1",
+    )
+    subprocess.run(
+        [str(REPO / "scripts" / "build-solver"), str(out)],
+        check=True,
+        env=env,
+        capture_output=True,
+        text=True,
+    )
     solver = compiled
     solver.reset()
     state, ref, obstacles = reference_problem(solver)
@@ -103,8 +116,9 @@ state, ref, obs = t.reference_problem(s)
 plan = s.solve(state, ref, obs, previous_thrust=(80.0, 90.0))
 print(json.dumps({{"ok": plan.ok, "w": s._out_w.tolist(), "iterations": plan.iterations}}))
 """
-    res = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True,
-                         cwd=REPO)
+    res = subprocess.run(
+        [sys.executable, "-c", code], check=True, capture_output=True, text=True, cwd=REPO
+    )
     other = json.loads(res.stdout.strip().splitlines()[-1])
     assert other["ok"]
     np.testing.assert_allclose(np.array(other["w"]), solver._out_w, atol=1e-5)

@@ -79,8 +79,9 @@ def test_one_rk4_step_of_the_prediction_agrees_with_a_finely_integrated_plant(wa
     a = np.array(F(x0, thrust, [0.1, -0.2], wamv.model_vector())).ravel()
     from dataclasses import replace
 
-    plant = Plant(replace(wamv, thruster_time_constant_s=0.0), x0, np.array([0.1, -0.2]),
-                  max_substep_s=0.001)
+    plant = Plant(
+        replace(wamv, thruster_time_constant_s=0.0), x0, np.array([0.1, -0.2]), max_substep_s=0.001
+    )
     plant.thrust_n = thrust.copy()
     b = plant.step(thrust, 0.5)
     np.testing.assert_allclose(a, b, atol=1e-3)  # RK4 truncation over 0.5 s is ~2e-4

@@ -24,8 +24,7 @@ def pi_venv(tmp_path_factory):
     py = root / "bin" / "python"
     pip = [str(py), "-m", "pip", "install", "-q", "--disable-pip-version-check"]
     subprocess.run(pip + RUNTIME_DEPS + ["setuptools>=68"], check=True)
-    subprocess.run(pip + ["--no-deps", "--no-build-isolation", str(REPO)], check=True,
-                   cwd=root)
+    subprocess.run(pip + ["--no-deps", "--no-build-isolation", str(REPO)], check=True, cwd=root)
     return root
 
 
@@ -34,20 +33,34 @@ def test_runtime_runs_a_scenario_where_casadi_is_not_installed(pi_venv, tmp_path
     py = pi_venv / "bin" / "python"
     probe = subprocess.run([str(py), "-c", "import casadi"], capture_output=True, text=True)
     assert probe.returncode != 0 and "No module named 'casadi'" in probe.stderr
-    env = dict(os.environ, SEADRONE_SOLVER_LIB=str(REPO / "generated" / "build" / "libseadrone_mpc.so"))
+    env = dict(
+        os.environ, SEADRONE_SOLVER_LIB=str(REPO / "generated" / "build" / "libseadrone_mpc.so")
+    )
     out = tmp_path / "r.json"
     res = subprocess.run(
-        [str(pi_venv / "bin" / "seadrone"), "simulate", str(REPO / "scenarios" / "thesis" / "no_obstacle_2.toml"),
-         "--json", str(out)],
-        capture_output=True, text=True, env=env, cwd=tmp_path,
+        [
+            str(pi_venv / "bin" / "seadrone"),
+            "simulate",
+            str(REPO / "scenarios" / "thesis" / "no_obstacle_2.toml"),
+            "--json",
+            str(out),
+        ],
+        capture_output=True,
+        text=True,
+        env=env,
+        cwd=tmp_path,
     )
     assert res.returncode == 0, res.stderr
     r = json.loads(out.read_text())
     assert r["reached"] and r["position_error_m"] <= 0.1
     # and nothing on the way imported casadi
-    code = ("import sys, seadrone.runtime.simulate, seadrone.runtime.solver, seadrone.cli;"
-            "print('casadi' in sys.modules)")
-    flag = subprocess.run([str(py), "-c", code], capture_output=True, text=True, env=env, cwd=tmp_path)
+    code = (
+        "import sys, seadrone.runtime.simulate, seadrone.runtime.solver, seadrone.cli;"
+        "print('casadi' in sys.modules)"
+    )
+    flag = subprocess.run(
+        [str(py), "-c", code], capture_output=True, text=True, env=env, cwd=tmp_path
+    )
     assert flag.stdout.strip() == "False"
 
 

@@ -35,8 +35,10 @@ def test_every_thesis_scenario_file_loads(path):
 
 def test_course_and_yaw_conventions_are_converted_at_load(tmp_path):
     f = tmp_path / "s.toml"
-    f.write_text(GOOD + "[[obstacles]]\nx = 1.0\ny = 2.0\nradius = 1.0\nspeed = 1.0\ncourse_deg = 90.0\n"
-                 "[environment]\ncurrent_speed = 0.5\ncurrent_toward_deg = 0.0\n")
+    f.write_text(
+        GOOD + "[[obstacles]]\nx = 1.0\ny = 2.0\nradius = 1.0\nspeed = 1.0\ncourse_deg = 90.0\n"
+        "[environment]\ncurrent_speed = 0.5\ncurrent_toward_deg = 0.0\n"
+    )
     sc = load_scenario(f)
     vx, vy = sc.obstacles[0].velocity_enu_m_s  # course 090 = towards east
     assert vx == pytest.approx(1.0) and vy == pytest.approx(0.0, abs=1e-12)
@@ -52,21 +54,36 @@ def test_vessel_override_changes_only_the_given_fields():
 
 
 BAD = {
-    "unknown_key": (GOOD + "[[obstacles]]\nx = 1.0\ny = 1.0\nradius = 1.0\nsped = 1.0\n",
-                    "obstacles[0].sped", "unknown key"),
-    "typo_of_required": (GOOD + "[[obstacles]]\nx = 1.0\ny = 1.0\nraduis = 1.0\n",
-                         "obstacles[0].radius", "unknown key 'raduis'"),
+    "unknown_key": (
+        GOOD + "[[obstacles]]\nx = 1.0\ny = 1.0\nradius = 1.0\nsped = 1.0\n",
+        "obstacles[0].sped",
+        "unknown key",
+    ),
+    "typo_of_required": (
+        GOOD + "[[obstacles]]\nx = 1.0\ny = 1.0\nraduis = 1.0\n",
+        "obstacles[0].radius",
+        "unknown key 'raduis'",
+    ),
     "missing_field": (GOOD.replace("yaw_deg = 90.0\n", ""), "start.yaw_deg", "missing"),
-    "course_and_yaw": (GOOD + "[[obstacles]]\nx = 1.0\ny = 1.0\nradius = 1.0\ncourse_deg = 1.0\n"
-                       "yaw_deg = 2.0\n", "obstacles[0].course_deg", "not both"),
+    "course_and_yaw": (
+        GOOD + "[[obstacles]]\nx = 1.0\ny = 1.0\nradius = 1.0\ncourse_deg = 1.0\nyaw_deg = 2.0\n",
+        "obstacles[0].course_deg",
+        "not both",
+    ),
     "nan": (GOOD.replace("x = 10.0", "x = nan"), "goal.x", "finite"),
-    "negative_radius": (GOOD + "[[obstacles]]\nx = 1.0\ny = 1.0\nradius = -1.5\n",
-                        "obstacles[0].radius", ">= 0"),
+    "negative_radius": (
+        GOOD + "[[obstacles]]\nx = 1.0\ny = 1.0\nradius = -1.5\n",
+        "obstacles[0].radius",
+        ">= 0",
+    ),
     "unknown_profile": ('vessel = "nope"\n' + GOOD, "vessel", "unknown profile"),
     "bad_toml": ("name = [\n", "", "not valid TOML"),
     "goal_and_waypoints": (GOOD + "[[waypoints]]\nx = 1.0\ny = 1.0\n", "waypoints", "not both"),
-    "bad_override": (GOOD + "[vessel_override.rigid_body]\nmass_kg = -5.0\n", "rigid_body.mass_kg",
-                     "> 0"),
+    "bad_override": (
+        GOOD + "[vessel_override.rigid_body]\nmass_kg = -5.0\n",
+        "rigid_body.mass_kg",
+        "> 0",
+    ),
 }
 
 
@@ -87,8 +104,11 @@ def test_the_command_line_exits_2_with_one_line_and_no_traceback(tmp_path, case)
     f = tmp_path / f"{case}.toml"
     f.write_text(text)
     out = tmp_path / "result.json"
-    res = subprocess.run([sys.executable, "-m", "seadrone.cli", "simulate", str(f), "--json", str(out)],
-                         capture_output=True, text=True)
+    res = subprocess.run(
+        [sys.executable, "-m", "seadrone.cli", "simulate", str(f), "--json", str(out)],
+        capture_output=True,
+        text=True,
+    )
     assert res.returncode == 2
     assert "Traceback" not in res.stderr
     assert key in res.stderr and str(f) in res.stderr

@@ -34,8 +34,9 @@ def test_a_forced_failure_falls_back_to_the_shifted_plan_then_to_neutral(solver,
     good = solver.solve(state, g.reference(state, solver.steps, solver.step_s))
     assert good.status == STATUS_SOLVED
     # A zero mass makes the model divide by zero: Ipopt really fails on it.
-    broken = MpcSolver(solver.manifest, replace(wamv, mass_kg=0.0), solver.lib, solver.ffi,
-                       solver.weights)
+    broken = MpcSolver(
+        solver.manifest, replace(wamv, mass_kg=0.0), solver.lib, solver.ffi, solver.weights
+    )
     broken._alloc()
     broken._warm = solver._warm
     broken._last_good = solver._last_good
