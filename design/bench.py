@@ -56,30 +56,28 @@ def run_bench(args: argparse.Namespace) -> int:
     plant = Plant(sc.profile, np.array(sc.start_state), np.array(sc.current_enu_m_s))
     gen_ms: list[float] = []
     gen_it: list[int] = []
-    seed_ms: list[float] = []
-    seed_it: list[int] = []
+    problems: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
     period = cfg.control_period_s
     n_w = solver.manifest.dim("n_w")
+    # Pass 1: the closed loop on the generated solver, recording each step's exact problem.
     for k in range(int(round(sc.duration_s / period))):
         t = k * period
         plan = ctrl.step(plant.state, t, vessels_at(sc, t))
         gen_ms.append(plan.solve_ms)
         gen_it.append(plan.iterations)
-        p = solver._p.copy()  # the exact parameters the generated solver just saw
-        t0 = time.perf_counter()
-        seed(
-            x0=np.zeros(n_w),
-            p=p,
-            lbx=solver._lbw,
-            ubx=solver._ubw,
-            lbg=solver._lbg,
-            ubg=solver._ubg,
-        )
-        seed_ms.append((time.perf_counter() - t0) * 1e3)
-        seed_it.append(int(seed.stats()["iter_count"]))
+        problems.append((solver._p.copy(), solver._ubw.copy(), solver._lbg.copy()))
         state = plant.step(plan.thrust_n, period)
         if within_goal(sc, state) and ctrl.at_rest(state):
             break
+    # Pass 2: the same problems the seed's way (separately, so neither evicts the other's
+    # caches between steps).
+    seed_ms: list[float] = []
+    seed_it: list[int] = []
+    for p, ubw, lbg in problems:
+        t0 = time.perf_counter()
+        seed(x0=np.zeros(n_w), p=p, lbx=solver._lbw, ubx=ubw, lbg=lbg, ubg=solver._ubg)
+        seed_ms.append((time.perf_counter() - t0) * 1e3)
+        seed_it.append(int(seed.stats()["iter_count"]))
     stacks = {"seed_style": _stats(seed_ms, seed_it), "generated": _stats(gen_ms, gen_it)}
     out: dict[str, Any] = {
         "scenario": sc.name,

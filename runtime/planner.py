@@ -7,8 +7,10 @@ stop in front of it. So each reference node that falls inside an obstacle's keep
 (predicted to the node's time, clearance + ``reference_margin_m``) is moved out to the
 circle, keeping its position along the route and choosing a side:
 
-* the side the node is already on, when it is clearly off the obstacle's centre line;
-* otherwise the side the planner prefers for that obstacle (``side`` per slot: +1 pass with
+* for a stationary obstacle, the side the node is already on when it is clearly off the
+  obstacle's centre line;
+* for a moving vessel (faster than ``moving_speed_m_s``), and on the centre line, the side
+  the planner prefers for that obstacle (``side`` per slot: +1 pass with
   the obstacle on own port side, i.e. alter to starboard, as COLREG Rules 14 and 17 ask;
   -1 the other way). The first choice is latched per obstacle so the side does not flip.
 
@@ -33,6 +35,7 @@ PORT = -1
 class PlannerConfig:
     reference_margin_m: float = 1.0
     centre_line_band_m: float = 0.5  # closer than this to the centre line: use the preference
+    moving_speed_m_s: float = 0.25  # slower than this an obstacle is treated as stationary
 
 
 def deflect_reference(
@@ -50,6 +53,7 @@ def deflect_reference(
     moved = np.zeros(len(ref), dtype=bool)
     for j, o in enumerate(obstacles):
         radius = o.clearance_m + config.reference_margin_m
+        moving = math.hypot(o.vx_m_s, o.vy_m_s) > config.moving_speed_m_s
         for k in range(len(out)):
             t = k * step_s
             ox, oy = o.x_m + o.vx_m_s * t, o.y_m + o.vy_m_s * t
@@ -60,7 +64,7 @@ def deflect_reference(
             tx, ty = math.cos(yaw), math.sin(yaw)
             along = dx * tx + dy * ty
             lateral = -dx * ty + dy * tx  # + to the left of the path direction
-            if abs(lateral) > config.centre_line_band_m:
+            if not moving and abs(lateral) > config.centre_line_band_m:
                 side_sign = 1.0 if lateral > 0 else -1.0
             else:
                 side_sign = -1.0 if sides[j] == STARBOARD else 1.0  # starboard = right = -left

@@ -57,3 +57,12 @@ def test_the_crossing_vessel_is_passed_astern_on_the_own_starboard_side(results)
     r = results(THESIS / "moving_obstacle_crossing.toml", "thesis")
     (o,) = r["obstacles"]
     assert o["encounter"] == "crossing_give_way"
+    assert o["own_side"] == "port"  # it crossed ahead of us, right to left: we went astern
+
+
+@pytest.mark.slow
+def test_the_head_on_vessel_passes_port_to_port(results):
+    r = results(THESIS / "head_on.toml", "thesis")
+    (o,) = r["obstacles"]
+    assert o["encounter"] == "head_on"
+    assert o["own_side"] == "port"
