@@ -42,6 +42,17 @@ STARBOARD_CHANNEL = 3
 ROVER_MODE_MANUAL = 0
 
 
+#: ArduPilot settings this command path is designed for (DESIGN.md): overrides expire after
+#: half a second if the companion stops, no dead band around neutral on the thrust channels,
+#: and a GCS failsafe (HOLD) when our heartbeat stops.
+RECOMMENDED_ARDUPILOT_PARAMS: dict[str, float] = {
+    "RC_OVERRIDE_TIME": 0.5,
+    "RC1_DZ": 0.0,
+    "RC3_DZ": 0.0,
+    "FS_GCS_ENABLE": 1.0,
+}
+
+
 class NeutralReason(enum.Enum):
     """Why neutral thrust is on the wire instead of the controller's request."""
 
@@ -89,15 +100,18 @@ def guard(
     if reason is not None:
         return _neutral(profile, reason, reason.value)
     lo_n, hi_n = profile.thrust_limits_n
-    pwm_us = []
+    pwm_us: list[int] = []
     for side, value in (("port", thrust_port_n), ("starboard", thrust_starboard_n)):
         # Only real numbers: a string or a bool here is a caller's bug, not a thrust.
         if isinstance(value, bool) or not isinstance(value, numbers.Real):
             return _neutral(profile, NeutralReason.INVALID_INPUT, f"{side} thrust {value!r}")
         t = float(value)
         if not math.isfinite(t) or not lo_n - tolerance_n <= t <= hi_n + tolerance_n:
-            return _neutral(profile, NeutralReason.INVALID_INPUT,
-                            f"{side} thrust {t!r} N outside [{lo_n:g}, {hi_n:g}] N")
+            return _neutral(
+                profile,
+                NeutralReason.INVALID_INPUT,
+                f"{side} thrust {t!r} N outside [{lo_n:g}, {hi_n:g}] N",
+            )
         command = profile.curve.command(min(hi_n, max(lo_n, t)))
         pwm_us.append(profile.pwm.pwm_us(command))
     # PwmMap clamps its command to [-1, 1]; this clamp only matters if a profile's curve
@@ -158,16 +172,22 @@ class ThrustCommander:
         commander.send_neutral(NeutralReason.SOLVER_FAILURE)
     """
 
-    def __init__(self, vehicle: VehicleLike, profile: VesselProfile, target_system: int = 1,
-                 target_component: int = 1) -> None:
+    def __init__(
+        self,
+        vehicle: VehicleLike,
+        profile: VesselProfile,
+        target_system: int = 1,
+        target_component: int = 1,
+    ) -> None:
         self.vehicle = vehicle
         self.profile = profile
         self.target_system = target_system
         self.target_component = target_component
         self.last: GuardedPwm | None = None
 
-    def send_thrust(self, thrust_port_n: float, thrust_starboard_n: float,
-                    gate: VehicleGate | None = None) -> GuardedPwm:
+    def send_thrust(
+        self, thrust_port_n: float, thrust_starboard_n: float, gate: VehicleGate | None = None
+    ) -> GuardedPwm:
         reason = None
         if gate is not None:
             if not gate.alive:

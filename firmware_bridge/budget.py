@@ -45,8 +45,7 @@ class BudgetLine:
 def worst_frame_bytes(msg: Message, signed: bool) -> int:
     """Header + full payload (all extensions) + CRC (+ 13-byte signature)."""
     payload = type(msg).unpacker.size
-    return _HEADER_AND_CRC_BYTES + payload + (mavlink2.MAVLINK_SIGNATURE_BLOCK_LEN if signed
-                                              else 0)
+    return _HEADER_AND_CRC_BYTES + payload + (mavlink2.MAVLINK_SIGNATURE_BLOCK_LEN if signed else 0)
 
 
 def link_budget(
@@ -68,15 +67,26 @@ def link_budget(
     lines = []
 
     def add(msg: Message, direction: str, rate_hz: float, codec: Codec) -> None:
-        lines.append(BudgetLine(msg.get_type(), direction, rate_hz, len(codec.encode(msg)),
-                                worst_frame_bytes(msg, signed)))
+        lines.append(
+            BudgetLine(
+                msg.get_type(),
+                direction,
+                rate_hz,
+                len(codec.encode(msg)),
+                worst_frame_bytes(msg, signed),
+            )
+        )
 
     add(stub.messages_for(mavlink2.MAVLINK_MSG_ID_HEARTBEAT)[0], DOWN, 1.0, vehicle_codec)
     for msg_id, rate_hz in message_rates_hz.items():
         add(stub.messages_for(msg_id)[0], DOWN, rate_hz, vehicle_codec)
     if ais_vessels:
-        add(stub.messages_for(mavlink2.MAVLINK_MSG_ID_AIS_VESSEL)[0], DOWN,
-            ais_rate_hz * ais_vessels, vehicle_codec)
+        add(
+            stub.messages_for(mavlink2.MAVLINK_MSG_ID_AIS_VESSEL)[0],
+            DOWN,
+            ais_rate_hz * ais_vessels,
+            vehicle_codec,
+        )
     add(companion_heartbeat(), UP, 1.0, companion_codec)
     commander = ThrustCommander(_Discard(), world.profile)
     pwm = commander.send_thrust(120.0, -60.0)
@@ -112,16 +122,22 @@ def budget_markdown(lines: list[BudgetLine], baud: int = 57600, signed: bool = T
         "|---|---|---:|---:|---:|---:|",
     ]
     for line in lines:
-        out.append(f"| {line.message} | {line.direction} | {line.rate_hz:g} | "
-                   f"{line.typical_bytes} | {line.worst_bytes} | {line.worst_bytes_s:.0f} |")
+        out.append(
+            f"| {line.message} | {line.direction} | {line.rate_hz:g} | "
+            f"{line.typical_bytes} | {line.worst_bytes} | {line.worst_bytes_s:.0f} |"
+        )
     out.append("")
     for direction in (DOWN, UP):
         total = direction_total_bytes_s(lines, direction)
-        out.append(f"- {direction}: {total:.0f} B/s = {100.0 * total / capacity:.1f}% of "
-                   f"{capacity:.0f} B/s")
+        out.append(
+            f"- {direction}: {total:.0f} B/s = {100.0 * total / capacity:.1f}% of "
+            f"{capacity:.0f} B/s"
+        )
     both = direction_total_bytes_s(lines, DOWN) + direction_total_bytes_s(lines, UP)
-    out.append(f"- both directions together (for a half-duplex radio such as a SiK link): "
-               f"{both:.0f} B/s = {100.0 * both / capacity:.1f}%")
+    out.append(
+        f"- both directions together (for a half-duplex radio such as a SiK link): "
+        f"{both:.0f} B/s = {100.0 * both / capacity:.1f}%"
+    )
     out += [
         "",
         "AIS_VESSEL assumes 5 vessels reported at 1 Hz each. The design rule is at most 50% of",

@@ -31,7 +31,7 @@ import logging
 import math
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, replace
 
 from .codec import Codec, Message, TlogWriter, load_signing_key, mavlink2
@@ -41,6 +41,7 @@ from .transport import Transport, TransportLost, make_transport
 log = logging.getLogger(__name__)
 
 Listener = Callable[[Message, float], None]
+
 
 class LinkError(Exception):
     """Base of the link's typed errors."""
@@ -96,8 +97,13 @@ def result_name(result: int) -> str:
 def companion_heartbeat() -> Message:
     """Our heartbeat: a companion computer, not an autopilot."""
     return mavlink2.MAVLink_heartbeat_message(
-        mavlink2.MAV_TYPE_ONBOARD_CONTROLLER, mavlink2.MAV_AUTOPILOT_INVALID, 0, 0,
-        mavlink2.MAV_STATE_ACTIVE, 3)
+        mavlink2.MAV_TYPE_ONBOARD_CONTROLLER,
+        mavlink2.MAV_AUTOPILOT_INVALID,
+        0,
+        0,
+        mavlink2.MAV_STATE_ACTIVE,
+        3,
+    )
 
 
 @dataclass(frozen=True)
@@ -144,8 +150,12 @@ class LinkSettings:
         for name in ("source_component", "vehicle_component", "signing_link_id"):
             if not 0 <= getattr(self, name) <= 255:
                 raise ValueError(f"link.{name}: must be 0..255, got {getattr(self, name)}")
-        for name in ("heartbeat_period_s", "vehicle_timeout_s", "reconnect_period_s",
-                     "command_timeout_s"):
+        for name in (
+            "heartbeat_period_s",
+            "vehicle_timeout_s",
+            "reconnect_period_s",
+            "command_timeout_s",
+        ):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0.0):
                 raise ValueError(f"link.{name}: must be > 0, got {value!r}")
@@ -162,15 +172,16 @@ class LinkSettings:
             endpoint=t.string("endpoint"),
             baud=t.integer("baud", d.baud, minimum=1),
             source_system=t.integer("source_system", d.source_system, minimum=1, maximum=255),
-            source_component=t.integer("source_component", d.source_component, minimum=0,
-                                       maximum=255),
+            source_component=t.integer(
+                "source_component", d.source_component, minimum=0, maximum=255
+            ),
             vehicle_system=t.integer("vehicle_system", d.vehicle_system, minimum=1, maximum=255),
-            vehicle_component=t.integer("vehicle_component", d.vehicle_component, minimum=0,
-                                        maximum=255),
+            vehicle_component=t.integer(
+                "vehicle_component", d.vehicle_component, minimum=0, maximum=255
+            ),
             heartbeat_period_s=t.number("heartbeat_period_s", d.heartbeat_period_s, positive=True),
             vehicle_timeout_s=t.number("vehicle_timeout_s", d.vehicle_timeout_s, positive=True),
-            reconnect_period_s=t.number("reconnect_period_s", d.reconnect_period_s,
-                                        positive=True),
+            reconnect_period_s=t.number("reconnect_period_s", d.reconnect_period_s, positive=True),
             command_timeout_s=t.number("command_timeout_s", d.command_timeout_s, positive=True),
             command_retries=t.integer("command_retries", d.command_retries, minimum=0),
             signing_key_path=t.string("signing_key_path", "") or None,
@@ -238,9 +249,13 @@ class Link:
         self.transport: Transport = transport or make_transport(settings.endpoint, settings.baud)
         key = load_signing_key(settings.signing_key_path) if settings.signing_key_path else None
         # SiK radios inject unsigned RADIO_STATUS frames; ArduPilot accepts those too.
-        self.codec = Codec(settings.source_system, settings.source_component, key,
-                           settings.signing_link_id,
-                           allow_unsigned=frozenset({mavlink2.MAVLINK_MSG_ID_RADIO_STATUS}))
+        self.codec = Codec(
+            settings.source_system,
+            settings.source_component,
+            key,
+            settings.signing_link_id,
+            allow_unsigned=frozenset({mavlink2.MAVLINK_MSG_ID_RADIO_STATUS}),
+        )
         self._stats = LinkStats()
         self._lock = threading.Lock()  # guards stats, watch, latest, waiters, listeners
         self._tx_lock = threading.Lock()  # one frame at a time on the wire, in seq order
@@ -370,7 +385,7 @@ class Link:
                     f"no heartbeat from system {self.settings.vehicle_system} within "
                     f"{timeout_s:.1f} s on {self.transport.description}"
                 )
-            self._stop.wait(0.02)
+            time.sleep(0.02)
 
     def wait_message(
         self,
@@ -412,16 +427,25 @@ class Link:
 
         def is_ack(m: Message) -> bool:
             # MAVLink 2 ACKs name their target; an ACK meant for another GCS is not ours.
-            return (m.get_type() == "COMMAND_ACK" and m.command == command
-                    and m.target_system in (0, ours))
+            return (
+                m.get_type() == "COMMAND_ACK"
+                and m.command == command
+                and m.target_system in (0, ours)
+            )
 
         started = self.now_s()
         for attempt in range(tries):
             waiter = self._add_waiter(is_ack)
             try:
-                self.send(mavlink2.MAVLink_command_long_message(
-                    self.settings.vehicle_system, self.settings.vehicle_component, command,
-                    attempt, *p))
+                self.send(
+                    mavlink2.MAVLink_command_long_message(
+                        self.settings.vehicle_system,
+                        self.settings.vehicle_component,
+                        command,
+                        attempt,
+                        *p,
+                    )
+                )
                 deadline = self.now_s() + per_try_s
                 while waiter.event.wait(max(0.0, deadline - self.now_s())):
                     ack = waiter.msg
@@ -442,6 +466,17 @@ class Link:
         """MAV_CMD_SET_MESSAGE_INTERVAL (511); ``rate_hz <= 0`` stops the message."""
         interval_us = 1e6 / rate_hz if rate_hz > 0.0 else -1.0
         self.command_long(mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL, (message_id, interval_us))
+
+    def request_rates(self, rates_hz: Mapping[int, float]) -> None:
+        """Set several message rates (``telemetry.DEFAULT_MESSAGE_RATES_HZ`` is the runtime's
+        choice); stops at the first refusal or timeout, which it raises."""
+        for message_id, rate_hz in rates_hz.items():
+            self.set_message_interval(message_id, rate_hz)
+
+    def configure(self, params: Mapping[str, float]) -> dict[str, float]:
+        """Set vehicle parameters (e.g. ``actuators.RECOMMENDED_ARDUPILOT_PARAMS``) and return
+        what the vehicle now holds, so the caller can see a clamped or refused value."""
+        return {name: self.param_set(name, value) for name, value in params.items()}
 
     def request_message(self, message_id: int, timeout_s: float | None = None) -> Message:
         """MAV_CMD_REQUEST_MESSAGE (512): ask for one message and return it."""
@@ -464,35 +499,54 @@ class Link:
 
     def set_mode(self, custom_mode: int) -> None:
         """MAV_CMD_DO_SET_MODE with a Rover custom mode number (see ``stub.RoverMode``)."""
-        self.command_long(mavlink2.MAV_CMD_DO_SET_MODE,
-                          (float(mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED), float(custom_mode)))
+        self.command_long(
+            mavlink2.MAV_CMD_DO_SET_MODE,
+            (float(mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED), float(custom_mode)),
+        )
 
     def param_get(self, name: str, timeout_s: float | None = None) -> float:
         """PARAM_REQUEST_READ by name; the value from the PARAM_VALUE answer."""
         msg = self._param_exchange(
-            name, mavlink2.MAVLink_param_request_read_message(
-                self.settings.vehicle_system, self.settings.vehicle_component,
-                name.encode("ascii"), -1),
-            timeout_s)
+            name,
+            mavlink2.MAVLink_param_request_read_message(
+                self.settings.vehicle_system,
+                self.settings.vehicle_component,
+                name.encode("ascii"),
+                -1,
+            ),
+            timeout_s,
+        )
         return float(msg.param_value)
 
-    def param_set(self, name: str, value: float, timeout_s: float | None = None,
-                  param_type: int = mavlink2.MAV_PARAM_TYPE_REAL32) -> float:
+    def param_set(
+        self,
+        name: str,
+        value: float,
+        timeout_s: float | None = None,
+        param_type: int = mavlink2.MAV_PARAM_TYPE_REAL32,
+    ) -> float:
         """PARAM_SET and wait for the vehicle's PARAM_VALUE echo; returns the value it now
         holds (which a vehicle may have clamped). An unknown name times out, as ArduPilot
         does not answer for it."""
         msg = self._param_exchange(
-            name, mavlink2.MAVLink_param_set_message(
-                self.settings.vehicle_system, self.settings.vehicle_component,
-                name.encode("ascii"), float(value), param_type),
-            timeout_s)
+            name,
+            mavlink2.MAVLink_param_set_message(
+                self.settings.vehicle_system,
+                self.settings.vehicle_component,
+                name.encode("ascii"),
+                float(value),
+                param_type,
+            ),
+            timeout_s,
+        )
         return float(msg.param_value)
 
     def _param_exchange(self, name: str, request: Message, timeout_s: float | None) -> Message:
         per_try_s = self.settings.command_timeout_s if timeout_s is None else timeout_s
         for _ in range(1 + self.settings.command_retries):
             waiter = self._add_waiter(
-                lambda m: m.get_type() == "PARAM_VALUE" and m.param_id == name)
+                lambda m: m.get_type() == "PARAM_VALUE" and m.param_id == name
+            )
             try:
                 self.send(request)
                 if waiter.event.wait(per_try_s) and waiter.msg is not None:
@@ -518,6 +572,8 @@ class Link:
         with self._lock:
             self._stats.transport_losses += 1
             self._stats.last_error = reason
+            # Whatever the vehicle said before, it cannot reach us now.
+            self._watch.heartbeat_s = -math.inf
         log.warning("link lost: %s (will reopen)", reason)
 
     def _run(self) -> None:
@@ -543,8 +599,10 @@ class Link:
                 next_heartbeat_s = now
             if now >= next_heartbeat_s:
                 # Resync instead of bursting if the thread was starved.
-                next_heartbeat_s = max(next_heartbeat_s + self.settings.heartbeat_period_s,
-                                       now + 0.5 * self.settings.heartbeat_period_s)
+                next_heartbeat_s = max(
+                    next_heartbeat_s + self.settings.heartbeat_period_s,
+                    now + 0.5 * self.settings.heartbeat_period_s,
+                )
                 try:
                     self.send(companion_heartbeat())
                 except LinkDownError:
@@ -582,8 +640,10 @@ class Link:
                 self._stats.foreign_frames += 1
                 return
             msg_type = msg.get_type()
-            if (msg_type == "HEARTBEAT"
-                    and msg.get_srcComponent() == self.settings.vehicle_component):
+            if (
+                msg_type == "HEARTBEAT"
+                and msg.get_srcComponent() == self.settings.vehicle_component
+            ):
                 self._watch.heartbeat = msg
                 self._watch.heartbeat_s = received_s
             self._latest[msg_type] = (msg, received_s)
@@ -609,8 +669,11 @@ class Link:
             if status.alive:
                 log.info("vehicle %d: heartbeat", self.settings.vehicle_system)
             else:
-                log.warning("vehicle %d: lost (%.1f s without heartbeat)",
-                            self.settings.vehicle_system, status.heartbeat_age_s)
+                log.warning(
+                    "vehicle %d: lost (%.1f s without heartbeat)",
+                    self.settings.vehicle_system,
+                    status.heartbeat_age_s,
+                )
 
 
 def open_link(endpoint: str, **overrides: object) -> Link:

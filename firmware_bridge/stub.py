@@ -93,8 +93,11 @@ class ParamSpec:
     maximum: float
 
 
-_I8, _I16, _F32 = (mavlink2.MAV_PARAM_TYPE_INT8, mavlink2.MAV_PARAM_TYPE_INT16,
-                   mavlink2.MAV_PARAM_TYPE_REAL32)
+_I8, _I16, _F32 = (
+    mavlink2.MAV_PARAM_TYPE_INT8,
+    mavlink2.MAV_PARAM_TYPE_INT16,
+    mavlink2.MAV_PARAM_TYPE_REAL32,
+)
 
 #: The stub's parameters (ArduPilot names and meanings). RC_OVERRIDE_TIME: seconds, 0 = no
 #: overrides, -1 = never expire. SYSID_THISMAV takes effect at the next start, as in ArduPilot.
@@ -128,8 +131,10 @@ DEFAULT_STUB_RATES_HZ: Mapping[int, float] = {
 _DATA_STREAMS: Mapping[int, tuple[int, ...]] = {
     _MSG.MAV_DATA_STREAM_EXTENDED_STATUS: (_MSG.MAVLINK_MSG_ID_SYS_STATUS,),
     _MSG.MAV_DATA_STREAM_RC_CHANNELS: (_MSG.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW,),
-    _MSG.MAV_DATA_STREAM_POSITION: (_MSG.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,
-                                    _MSG.MAVLINK_MSG_ID_LOCAL_POSITION_NED),
+    _MSG.MAV_DATA_STREAM_POSITION: (
+        _MSG.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,
+        _MSG.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
+    ),
     _MSG.MAV_DATA_STREAM_EXTRA1: (_MSG.MAVLINK_MSG_ID_ATTITUDE,),
 }
 
@@ -151,8 +156,10 @@ class StubObstacle:
 
     def position_at(self, time_s: float) -> tuple[float, float]:
         """ENU position after ``time_s`` (east = sin(course), north = cos(course))."""
-        return (self.x_m + self.speed_m_s * math.sin(self.course_rad) * time_s,
-                self.y_m + self.speed_m_s * math.cos(self.course_rad) * time_s)
+        return (
+            self.x_m + self.speed_m_s * math.sin(self.course_rad) * time_s,
+            self.y_m + self.speed_m_s * math.cos(self.course_rad) * time_s,
+        )
 
 
 def _default_profile() -> VesselProfile:
@@ -177,8 +184,12 @@ class StubWorld:
     def __post_init__(self) -> None:
         if len(self.start_state) != 6 or not all(math.isfinite(x) for x in self.start_state):
             raise ValueError("start_state must be six finite numbers [x, y, yaw, u, v, r]")
-        for name in ("gps_position_std_m", "gps_velocity_std_m_s", "compass_std_rad",
-                     "gyro_std_rad_s"):
+        for name in (
+            "gps_position_std_m",
+            "gps_velocity_std_m_s",
+            "compass_std_rad",
+            "gyro_std_rad_s",
+        ):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0.0):
                 raise ValueError(f"{name} must be >= 0, got {value!r}")
@@ -194,7 +205,8 @@ class StubSettings:
     initial_mode: RoverMode = RoverMode.MANUAL
     signing_key: bytes | None = None
     message_rates_hz: Mapping[int, float] = field(
-        default_factory=lambda: dict(DEFAULT_STUB_RATES_HZ))
+        default_factory=lambda: dict(DEFAULT_STUB_RATES_HZ)
+    )
     params: Mapping[str, float] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
@@ -238,21 +250,30 @@ class SitlStub:
     ``stop()`` do the same in a background thread. Properties are safe to read meanwhile.
     """
 
-    def __init__(self, world: StubWorld, transport: Transport,
-                 settings: StubSettings | None = None) -> None:
+    def __init__(
+        self, world: StubWorld, transport: Transport, settings: StubSettings | None = None
+    ) -> None:
         self.world = world
         self.transport = transport
         self.settings = settings or StubSettings()
         s = self.settings
-        self._params: dict[str, float] = {n: float(p.default) for n, p in
-                                          DEFAULT_PARAMETERS.items()}
+        self._params: dict[str, float] = {
+            n: float(p.default) for n, p in DEFAULT_PARAMETERS.items()
+        }
         self._params["SYSID_THISMAV"] = float(s.system_id)
         self._params.update({k: float(v) for k, v in s.params.items()})
         self.system_id = int(self._params["SYSID_THISMAV"])
-        self.codec = Codec(self.system_id, s.component_id, s.signing_key,
-                           allow_unsigned=frozenset({mavlink2.MAVLINK_MSG_ID_RADIO_STATUS}))
-        self.plant = Plant(world.profile, np.asarray(world.start_state, dtype=float),
-                           np.asarray(world.current_enu_m_s, dtype=float))
+        self.codec = Codec(
+            self.system_id,
+            s.component_id,
+            s.signing_key,
+            allow_unsigned=frozenset({mavlink2.MAVLINK_MSG_ID_RADIO_STATUS}),
+        )
+        self.plant = Plant(
+            world.profile,
+            np.asarray(world.start_state, dtype=float),
+            np.asarray(world.current_enu_m_s, dtype=float),
+        )
         self._rng = np.random.default_rng(world.seed)
         self._lock = threading.RLock()
         self._stop = threading.Event()
@@ -308,6 +329,11 @@ class SitlStub:
         """SERVO1 (port) and SERVO3 (starboard) outputs in microseconds."""
         with self._lock:
             return int(self._servo_us[0]), int(self._servo_us[1])
+
+    @property
+    def running(self) -> bool:
+        """The background thread (``start()``) is alive."""
+        return self._thread is not None and self._thread.is_alive()
 
     def param(self, name: str) -> float:
         with self._lock:
@@ -412,8 +438,11 @@ class SitlStub:
             self.counters.writes_dropped += 1
 
     def _ack(self, command: int, result: int, requester: Message) -> None:
-        self._send(mavlink2.MAVLink_command_ack_message(
-            command, result, 0, 0, requester.get_srcSystem(), requester.get_srcComponent()))
+        self._send(
+            mavlink2.MAVLink_command_ack_message(
+                command, result, 0, 0, requester.get_srcSystem(), requester.get_srcComponent()
+            )
+        )
 
     # --- physics and publishing ------------------------------------------------------------
 
@@ -440,9 +469,9 @@ class SitlStub:
         offset = pwm_us - pwm.neutral_us
         if abs(offset) <= dead_zone_us:
             return 0.0
-        span = (pwm.max_us if offset > 0 else pwm.min_us) - pwm.neutral_us
-        return float(np.clip((offset - math.copysign(dead_zone_us, offset))
-                             / (span - math.copysign(dead_zone_us, span)), -1.0, 1.0))
+        span_us = abs((pwm.max_us if offset > 0 else pwm.min_us) - pwm.neutral_us)
+        fraction = (abs(offset) - dead_zone_us) / max(1.0, span_us - dead_zone_us)
+        return math.copysign(min(1.0, fraction), offset)
 
     def _active_override(self, channel: int) -> int | None:
         o = self._overrides[channel - 1]
@@ -455,8 +484,11 @@ class SitlStub:
 
     def _apply_failsafes(self) -> None:
         active = any(self._active_override(ch) is not None for ch in (1, 3))
-        timed_out = self._override_was_active and not active and any(
-            self._overrides[ch - 1].pwm_us != 0 for ch in (1, 3))
+        timed_out = (
+            self._override_was_active
+            and not active
+            and any(self._overrides[ch - 1].pwm_us != 0 for ch in (1, 3))
+        )
         self._override_was_active = active
         fs_enabled = self._params["FS_GCS_ENABLE"] != 0
         if timed_out:
@@ -523,17 +555,27 @@ class SitlStub:
         if self._armed:
             base |= _MSG.MAV_MODE_FLAG_SAFETY_ARMED
         status = _MSG.MAV_STATE_ACTIVE if self._armed else _MSG.MAV_STATE_STANDBY
-        return _MSG.MAVLink_heartbeat_message(_MSG.MAV_TYPE_SURFACE_BOAT,
-                                              _MSG.MAV_AUTOPILOT_ARDUPILOTMEGA, base,
-                                              int(self._mode), status, 3)
+        return _MSG.MAVLink_heartbeat_message(
+            _MSG.MAV_TYPE_SURFACE_BOAT,
+            _MSG.MAV_AUTOPILOT_ARDUPILOTMEGA,
+            base,
+            int(self._mode),
+            status,
+            3,
+        )
 
     def _sys_status(self) -> Message:
-        sensors = (_MSG.MAV_SYS_STATUS_SENSOR_3D_GYRO | _MSG.MAV_SYS_STATUS_SENSOR_3D_MAG
-                   | _MSG.MAV_SYS_STATUS_SENSOR_GPS | _MSG.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS)
+        sensors = (
+            _MSG.MAV_SYS_STATUS_SENSOR_3D_GYRO
+            | _MSG.MAV_SYS_STATUS_SENSOR_3D_MAG
+            | _MSG.MAV_SYS_STATUS_SENSOR_GPS
+            | _MSG.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
+        )
         # ArduPilot reports the geofence as healthy while it is not breached, present or not.
         health = sensors | _MSG.MAV_SYS_STATUS_GEOFENCE
-        return _MSG.MAVLink_sys_status_message(sensors, sensors, health, 100, 12600, -1, -1,
-                                               0, 0, 0, 0, 0, 0)
+        return _MSG.MAVLink_sys_status_message(
+            sensors, sensors, health, 100, 12600, -1, -1, 0, 0, 0, 0, 0, 0
+        )
 
     def _noisy_pose(self) -> tuple[float, float, float]:
         w = self.world
@@ -555,8 +597,9 @@ class SitlStub:
         if self.world.gyro_std_rad_s:
             r += float(self._rng.normal(0.0, self.world.gyro_std_rad_s))
         # FLU yaw rate r (up) is FRD yawspeed with the sign flipped (z down).
-        return _MSG.MAVLink_attitude_message(self._time_boot_ms(), 0.0, 0.0,
-                                             yaw_enu_to_ned_rad(yaw_enu), 0.0, 0.0, -r)
+        return _MSG.MAVLink_attitude_message(
+            self._time_boot_ms(), 0.0, 0.0, yaw_enu_to_ned_rad(yaw_enu), 0.0, 0.0, -r
+        )
 
     def _global_position(self) -> Message:
         x, y, yaw_enu = self._noisy_pose()
@@ -564,46 +607,79 @@ class SitlStub:
         ve, vn = self._noisy_ground_velocity_enu()
         hdg_cdeg = int(round(math.degrees(yaw_enu_to_ned_rad(yaw_enu)) * 100.0)) % 36000
         return _MSG.MAVLink_global_position_int_message(
-            self._time_boot_ms(), int(round(lat * 1e7)), int(round(lon * 1e7)),
-            int(round(alt * 1000.0)), 0, _cm_s(vn), _cm_s(ve), 0, hdg_cdeg)
+            self._time_boot_ms(),
+            int(round(lat * 1e7)),
+            int(round(lon * 1e7)),
+            int(round(alt * 1000.0)),
+            0,
+            _cm_s(vn),
+            _cm_s(ve),
+            0,
+            hdg_cdeg,
+        )
 
     def _local_position(self) -> Message:
         x, y, _ = self._noisy_pose()
         ve, vn = self._noisy_ground_velocity_enu()
         # NED about the world origin (the stub's EKF origin): x north, y east, z down.
-        return _MSG.MAVLink_local_position_ned_message(self._time_boot_ms(), y, x, 0.0,
-                                                       float(vn), float(ve), 0.0)
+        return _MSG.MAVLink_local_position_ned_message(
+            self._time_boot_ms(), y, x, 0.0, float(vn), float(ve), 0.0
+        )
 
     def _servo_output(self) -> Message:
         servos = [0] * 16
         servos[0], servos[2] = int(self._servo_us[0]), int(self._servo_us[1])
         return _MSG.MAVLink_servo_output_raw_message(
-            int(self._time_s * 1e6) & 0xFFFFFFFF, 0, *servos)
+            int(self._time_s * 1e6) & 0xFFFFFFFF, 0, *servos
+        )
 
     def _ais_vessels(self) -> list[Message]:
         out = []
-        flags = (_MSG.AIS_FLAGS_POSITION_ACCURACY | _MSG.AIS_FLAGS_VALID_COG
-                 | _MSG.AIS_FLAGS_VALID_VELOCITY | _MSG.AIS_FLAGS_VALID_DIMENSIONS
-                 | _MSG.AIS_FLAGS_VALID_NAME)
+        flags = (
+            _MSG.AIS_FLAGS_POSITION_ACCURACY
+            | _MSG.AIS_FLAGS_VALID_COG
+            | _MSG.AIS_FLAGS_VALID_VELOCITY
+            | _MSG.AIS_FLAGS_VALID_DIMENSIONS
+            | _MSG.AIS_FLAGS_VALID_NAME
+        )
         for i, ob in enumerate(self.world.obstacles):
             x, y = ob.position_at(self._time_s)
             lat, lon, _ = enu_to_geodetic(x, y, 0.0, self.world.origin)
             cog_cdeg = int(round(math.degrees(ob.course_rad) * 100.0)) % 36000
             size_m = max(1, int(round(ob.radius_m)))
             name = (ob.name or f"OBSTACLE {i}").upper().encode("ascii", "replace")[:20]
-            out.append(_MSG.MAVLink_ais_vessel_message(
-                ob.mmsi or 970_000_001 + i, int(round(lat * 1e7)), int(round(lon * 1e7)),
-                cog_cdeg, cog_cdeg, min(65534, int(round(ob.speed_m_s * 100.0))), 0,
-                _MSG.AIS_NAV_STATUS_UNDER_WAY,
-                _MSG.AIS_TYPE_UNKNOWN, size_m, size_m, min(255, size_m), min(255, size_m),
-                b"", name, 0, flags))
+            out.append(
+                _MSG.MAVLink_ais_vessel_message(
+                    ob.mmsi or 970_000_001 + i,
+                    int(round(lat * 1e7)),
+                    int(round(lon * 1e7)),
+                    cog_cdeg,
+                    cog_cdeg,
+                    min(65534, int(round(ob.speed_m_s * 100.0))),
+                    0,
+                    _MSG.AIS_NAV_STATUS_UNDER_WAY,
+                    _MSG.AIS_TYPE_UNKNOWN,
+                    size_m,
+                    size_m,
+                    min(255, size_m),
+                    min(255, size_m),
+                    b"",
+                    name,
+                    0,
+                    flags,
+                )
+            )
         return out
 
     def _autopilot_version(self) -> Message:
-        caps = (_MSG.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | _MSG.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
-                | _MSG.MAV_PROTOCOL_CAPABILITY_COMMAND_INT)
+        caps = (
+            _MSG.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+            | _MSG.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
+            | _MSG.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+        )
         return _MSG.MAVLink_autopilot_version_message(
-            caps, _FIRMWARE_VERSION, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, self.system_id)
+            caps, _FIRMWARE_VERSION, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, self.system_id
+        )
 
     # --- input -------------------------------------------------------------------------
 
@@ -641,15 +717,21 @@ class SitlStub:
     def _on_command_long(self, msg: Message) -> None:
         if not self._for_us(msg.target_system):
             return
-        params = (msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6,
-                  msg.param7)
+        params = (
+            msg.param1,
+            msg.param2,
+            msg.param3,
+            msg.param4,
+            msg.param5,
+            msg.param6,
+            msg.param7,
+        )
         self._ack(msg.command, self._command_result(msg.command, params, msg), msg)
 
     def _on_command_int(self, msg: Message) -> None:
         if not self._for_us(msg.target_system):
             return
-        params = (msg.param1, msg.param2, msg.param3, msg.param4, float(msg.x), float(msg.y),
-                  msg.z)
+        params = (msg.param1, msg.param2, msg.param3, msg.param4, float(msg.x), float(msg.y), msg.z)
         self._ack(msg.command, self._command_result(msg.command, params, msg), msg)
 
     def _command_result(self, command: int, p: tuple[float, ...], msg: Message) -> int:
@@ -673,13 +755,18 @@ class SitlStub:
         if command == _MSG.MAV_CMD_GET_MESSAGE_INTERVAL:
             msg_id = int(p[0])
             interval = self._intervals_s.get(msg_id)
-            self._send(_MSG.MAVLink_message_interval_message(
-                msg_id, int(round(interval * 1e6)) if interval else -1))
+            self._send(
+                _MSG.MAVLink_message_interval_message(
+                    msg_id, int(round(interval * 1e6)) if interval else -1
+                )
+            )
             return int(_MSG.MAV_RESULT_ACCEPTED)
-        if command in (_MSG.MAV_CMD_REQUEST_MESSAGE,
-                       _MSG.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES):
-            msg_id = (int(p[0]) if command == _MSG.MAV_CMD_REQUEST_MESSAGE
-                      else _MSG.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
+        if command in (_MSG.MAV_CMD_REQUEST_MESSAGE, _MSG.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES):
+            msg_id = (
+                int(p[0])
+                if command == _MSG.MAV_CMD_REQUEST_MESSAGE
+                else _MSG.MAVLINK_MSG_ID_AUTOPILOT_VERSION
+            )
             out = self._build(msg_id)
             if not out:
                 return int(_MSG.MAV_RESULT_DENIED)
@@ -691,9 +778,19 @@ class SitlStub:
         return int(_MSG.MAV_RESULT_UNSUPPORTED)
 
     def _arm(self, arm: bool, force: bool) -> int:
-        if arm and not force and self._mode not in (RoverMode.MANUAL, RoverMode.HOLD,
-                                                    RoverMode.ACRO, RoverMode.STEERING,
-                                                    RoverMode.GUIDED, RoverMode.AUTO):
+        if (
+            arm
+            and not force
+            and self._mode
+            not in (
+                RoverMode.MANUAL,
+                RoverMode.HOLD,
+                RoverMode.ACRO,
+                RoverMode.STEERING,
+                RoverMode.GUIDED,
+                RoverMode.AUTO,
+            )
+        ):
             return int(_MSG.MAV_RESULT_FAILED)  # ArduPilot refuses arming in some modes
         if arm != self._armed:
             log.info("stub: %s", "armed" if arm else "disarmed")
@@ -724,8 +821,12 @@ class SitlStub:
     def _param_value(self, name: str) -> Message:
         names = list(self._params)
         return _MSG.MAVLink_param_value_message(
-            name.encode("ascii"), self._params[name], DEFAULT_PARAMETERS[name].param_type,
-            len(names), names.index(name))
+            name.encode("ascii"),
+            self._params[name],
+            DEFAULT_PARAMETERS[name].param_type,
+            len(names),
+            names.index(name),
+        )
 
     def _on_param_request_list(self, msg: Message) -> None:
         if self._for_us(msg.target_system):
@@ -786,8 +887,11 @@ class SitlStub:
     def _on_request_data_stream(self, msg: Message) -> None:
         if not self._for_us(msg.target_system):
             return
-        streams = (list(_DATA_STREAMS) if msg.req_stream_id == _MSG.MAV_DATA_STREAM_ALL
-                   else [msg.req_stream_id])
+        streams = (
+            list(_DATA_STREAMS)
+            if msg.req_stream_id == _MSG.MAV_DATA_STREAM_ALL
+            else [msg.req_stream_id]
+        )
         for stream in streams:
             for msg_id in _DATA_STREAMS.get(stream, ()):
                 on = msg.start_stop and msg.req_message_rate > 0
@@ -795,8 +899,11 @@ class SitlStub:
 
     def _on_mission_request_list(self, msg: Message) -> None:
         if self._for_us(msg.target_system):
-            self._send(_MSG.MAVLink_mission_count_message(
-                msg.get_srcSystem(), msg.get_srcComponent(), 0, msg.mission_type))
+            self._send(
+                _MSG.MAVLink_mission_count_message(
+                    msg.get_srcSystem(), msg.get_srcComponent(), 0, msg.mission_type
+                )
+            )
 
 
 def _cm_s(velocity_m_s: float) -> int:
@@ -807,24 +914,37 @@ def _cm_s(velocity_m_s: float) -> int:
 
 
 def _parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
-    p = argparse.ArgumentParser(prog="python -m seadrone.firmware_bridge.stub",
-                                description="SITL stub: ArduPilot Rover boat over MAVLink")
+    p = argparse.ArgumentParser(
+        prog="python -m seadrone.firmware_bridge.stub",
+        description="SITL stub: ArduPilot Rover boat over MAVLink",
+    )
     where = p.add_mutually_exclusive_group(required=True)
     where.add_argument("--udp", metavar="HOST:PORT", help="listen on UDP HOST:PORT")
     where.add_argument("--udpout", metavar="HOST:PORT", help="send to a GCS at HOST:PORT")
     where.add_argument("--serial", metavar="PATH", help="open a serial device or pty end")
-    where.add_argument("--pty", metavar="LINK", nargs="?", const="",
-                       help="create a pty pair (optionally symlinked as LINK), print its path")
+    where.add_argument(
+        "--pty",
+        metavar="LINK",
+        nargs="?",
+        const="",
+        help="create a pty pair (optionally symlinked as LINK), print its path",
+    )
     p.add_argument("--baud", type=int, default=57600)
     p.add_argument("--profile", default="wamv", help="vessel profile name or TOML path")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--sysid", type=int, default=1)
-    p.add_argument("--start", default="0,0,0", metavar="X,Y,YAW_DEG",
-                   help="start pose, ENU metres and degrees")
+    p.add_argument(
+        "--start", default="0,0,0", metavar="X,Y,YAW_DEG", help="start pose, ENU metres and degrees"
+    )
     p.add_argument("--origin", default="63.4389,10.3995", metavar="LAT,LON")
     p.add_argument("--current", default="0,0", metavar="EAST,NORTH", help="water current, m/s")
-    p.add_argument("--obstacle", action="append", default=[],
-                   metavar="X,Y,RADIUS,SPEED,COURSE_DEG", help="a constant-velocity vessel")
+    p.add_argument(
+        "--obstacle",
+        action="append",
+        default=[],
+        metavar="X,Y,RADIUS,SPEED,COURSE_DEG",
+        help="a constant-velocity vessel",
+    )
     p.add_argument("--signing-key", metavar="PATH", help="raw 32-byte MAVLink 2 signing key")
     p.add_argument("--duration", type=float, default=0.0, help="seconds to run (0 = forever)")
     p.add_argument("--no-noise", action="store_true", help="perfect sensors")
@@ -832,7 +952,10 @@ def _parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
 
 
 def _floats(text: str, n: int, what: str) -> list[float]:
-    values = [float(v) for v in text.split(",")]
+    try:
+        values = [float(v) for v in text.split(",")]
+    except ValueError:
+        values = []
     if len(values) != n or not all(math.isfinite(v) for v in values):
         raise ValueError(f"{what}: expected {n} comma-separated numbers, got {text!r}")
     return values
@@ -840,7 +963,6 @@ def _floats(text: str, n: int, what: str) -> list[float]:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the stub until ``--duration`` ends or SIGINT/SIGTERM arrives."""
-    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s: %(message)s")
     args = _parse_args(argv)
     try:
         x, y, yaw_deg = _floats(args.start, 3, "--start")
@@ -850,10 +972,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         for text in args.obstacle:
             ox, oy, radius, speed, course_deg = _floats(text, 5, "--obstacle")
             obstacles.append(StubObstacle(ox, oy, radius, speed, math.radians(course_deg)))
-        world = StubWorld(profile=load_profile(args.profile),
-                          start_state=(x, y, math.radians(yaw_deg), 0.0, 0.0, 0.0),
-                          origin=GeodeticOrigin(lat, lon), obstacles=obstacles,
-                          current_enu_m_s=(current[0], current[1]), seed=args.seed)
+        world = StubWorld(
+            profile=load_profile(args.profile),
+            start_state=(x, y, math.radians(yaw_deg), 0.0, 0.0, 0.0),
+            origin=GeodeticOrigin(lat, lon),
+            obstacles=obstacles,
+            current_enu_m_s=(current[0], current[1]),
+            seed=args.seed,
+        )
         if args.no_noise:
             world.gps_position_std_m = world.gps_velocity_std_m_s = 0.0
             world.compass_std_rad = world.gyro_std_rad_s = 0.0
@@ -862,6 +988,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except ValueError as e:
         print(f"stub: {e}", file=sys.stderr)
         return 2
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s: %(message)s")
     pty: PtyPair | None = None
     transport: Transport
     if args.udp or args.udpout:
@@ -877,9 +1004,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     except OSError as e:
         print(f"stub: cannot open {transport.description}: {e}", file=sys.stderr)
         return 2
-    where = (f"pty:{pty.path}" if pty is not None else
-             f"udpin:{transport.host}:{transport.port}" if isinstance(transport, UdpTransport)
-             and transport.listen else transport.description)
+    where = (
+        f"pty:{pty.path}"
+        if pty is not None
+        else f"udpin:{transport.host}:{transport.port}"
+        if isinstance(transport, UdpTransport) and transport.listen
+        else transport.description
+    )
     print(f"stub: serving {where}", flush=True)
     stub = SitlStub(world, transport, settings)
 

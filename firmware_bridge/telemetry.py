@@ -108,16 +108,23 @@ class GeodeticOrigin:
         if not (math.isfinite(self.latitude_deg) and -90.0 <= self.latitude_deg <= 90.0):
             raise ValueError(f"origin latitude_deg must be in [-90, 90], got {self.latitude_deg}")
         if not (math.isfinite(self.longitude_deg) and -180.0 <= self.longitude_deg <= 180.0):
-            raise ValueError(f"origin longitude_deg must be in [-180, 180], got "
-                             f"{self.longitude_deg}")
+            raise ValueError(
+                f"origin longitude_deg must be in [-180, 180], got {self.longitude_deg}"
+            )
 
 
 def geodetic_to_enu_m(
     latitude_deg: float, longitude_deg: float, altitude_m: float, origin: GeodeticOrigin
 ) -> tuple[float, float, float]:
     """WGS-84 geodetic -> (east, north, up) metres about ``origin`` (pymap3d)."""
-    e, n, u = pymap3d.geodetic2enu(latitude_deg, longitude_deg, altitude_m,
-                                   origin.latitude_deg, origin.longitude_deg, origin.altitude_m)
+    e, n, u = pymap3d.geodetic2enu(
+        latitude_deg,
+        longitude_deg,
+        altitude_m,
+        origin.latitude_deg,
+        origin.longitude_deg,
+        origin.altitude_m,
+    )
     return float(e), float(n), float(u)
 
 
@@ -125,8 +132,9 @@ def enu_to_geodetic(
     x_m: float, y_m: float, up_m: float, origin: GeodeticOrigin
 ) -> tuple[float, float, float]:
     """(east, north, up) metres about ``origin`` -> (latitude_deg, longitude_deg, altitude_m)."""
-    lat, lon, alt = pymap3d.enu2geodetic(x_m, y_m, up_m, origin.latitude_deg,
-                                         origin.longitude_deg, origin.altitude_m)
+    lat, lon, alt = pymap3d.enu2geodetic(
+        x_m, y_m, up_m, origin.latitude_deg, origin.longitude_deg, origin.altitude_m
+    )
     return float(lat), float(lon), float(alt)
 
 
@@ -230,9 +238,9 @@ class Telemetry:
 
     settings: TelemetrySettings = field(default_factory=TelemetrySettings)
     origin: GeodeticOrigin | None = None
-    _seen: dict[str, _Seen] = field(default_factory=dict)
-    _problems: dict[str, str] = field(default_factory=dict)
-    _contacts: dict[int, AisContact] = field(default_factory=dict)
+    _seen: dict[str, _Seen] = field(default_factory=dict, init=False, repr=False)
+    _problems: dict[str, str] = field(default_factory=dict, init=False, repr=False)
+    _contacts: dict[int, AisContact] = field(default_factory=dict, init=False, repr=False)
 
     def __post_init__(self) -> None:
         if self.origin is None:
@@ -263,8 +271,10 @@ class Telemetry:
     def stale_reasons(self, now_s: float) -> list[str]:
         """Why :meth:`state` would refuse now (empty when fresh)."""
         reasons = []
-        needed = ((_GPI, self.settings.max_position_age_s),
-                  (_ATT, self.settings.max_attitude_age_s))
+        needed = (
+            (_GPI, self.settings.max_position_age_s),
+            (_ATT, self.settings.max_attitude_age_s),
+        )
         for msg_type, max_age_s in needed:
             seen = self._seen.get(msg_type)
             if msg_type in self._problems:
@@ -272,8 +282,9 @@ class Telemetry:
             elif seen is None:
                 reasons.append(f"{msg_type}: none received")
             elif now_s - seen.received_s > max_age_s:
-                reasons.append(f"{msg_type}: {now_s - seen.received_s:.2f} s old "
-                               f"(max {max_age_s:.2f} s)")
+                reasons.append(
+                    f"{msg_type}: {now_s - seen.received_s:.2f} s old (max {max_age_s:.2f} s)"
+                )
         if self.origin is None:
             reasons.append("no origin: no valid position fix yet")
         return reasons
@@ -288,20 +299,32 @@ class Telemetry:
             raise StaleTelemetry(reasons)
         assert self.origin is not None
         gpi, att = self._seen[_GPI], self._seen[_ATT]
-        x_m, y_m, _ = geodetic_to_enu_m(gpi.msg.lat * 1e-7, gpi.msg.lon * 1e-7,
-                                        gpi.msg.alt * 1e-3, self.origin)
+        x_m, y_m, _ = geodetic_to_enu_m(
+            gpi.msg.lat * 1e-7, gpi.msg.lon * 1e-7, gpi.msg.alt * 1e-3, self.origin
+        )
         yaw_rad = yaw_ned_to_enu_rad(float(att.msg.yaw))
         oldest_s = min(gpi.received_s, att.received_s)
         local = self._seen.get(_LPN)
-        if (self.settings.use_local_velocity and local is not None
-                and now_s - local.received_s <= self.settings.max_local_age_s):
+        if (
+            self.settings.use_local_velocity
+            and local is not None
+            and now_s - local.received_s <= self.settings.max_local_age_s
+        ):
             velocity_enu = velocity_ned_to_enu(float(local.msg.vx), float(local.msg.vy))
         else:
             velocity_enu = velocity_ned_to_enu(gpi.msg.vx * 0.01, gpi.msg.vy * 0.01)
         u_m_s, v_m_s = body_velocity_from_ground(
-            velocity_enu, yaw_rad, np.asarray(self.settings.current_enu_m_s))
-        return VesselState(x_m, y_m, yaw_rad, u_m_s, v_m_s,
-                           yaw_rate_enu_from_ned(float(att.msg.yawspeed)), oldest_s)
+            velocity_enu, yaw_rad, np.asarray(self.settings.current_enu_m_s)
+        )
+        return VesselState(
+            x_m,
+            y_m,
+            yaw_rad,
+            u_m_s,
+            v_m_s,
+            yaw_rate_enu_from_ned(float(att.msg.yawspeed)),
+            oldest_s,
+        )
 
     def age_s(self, msg_type: str, now_s: float) -> float:
         """Seconds since the last good message of a type (inf if never)."""
@@ -310,8 +333,7 @@ class Telemetry:
 
     def traffic(self, now_s: float, max_age_s: float = 10.0) -> list[AisContact]:
         """AIS contacts heard within ``max_age_s``, by MMSI."""
-        return [c for _, c in sorted(self._contacts.items())
-                if now_s - c.received_s <= max_age_s]
+        return [c for _, c in sorted(self._contacts.items()) if now_s - c.received_s <= max_age_s]
 
     def _update_ais(self, msg: Message, received_s: float) -> None:
         if self.origin is None:

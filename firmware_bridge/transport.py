@@ -100,8 +100,9 @@ class SerialTransport:
 
     def open(self) -> None:
         try:
-            port = serial.Serial(self.path, self.baud, timeout=0,
-                                 write_timeout=self.write_timeout_s)
+            port = serial.Serial(
+                self.path, self.baud, timeout=0, write_timeout=self.write_timeout_s
+            )
         except serial.SerialException as e:
             raise TransportLost(f"{self.description}: cannot open ({e})") from None
         # Bytes queued while nobody was listening are old telemetry: drop them.

@@ -20,8 +20,9 @@ LOOPBACK = "127.0.0.1"
 WAIT_S = 15.0
 
 
-def wait_until(predicate: Callable[[], bool], timeout_s: float = WAIT_S,
-               period_s: float = 0.02) -> bool:
+def wait_until(
+    predicate: Callable[[], bool], timeout_s: float = WAIT_S, period_s: float = 0.02
+) -> bool:
     """Poll ``predicate`` until true or ``timeout_s``; returns its last value."""
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
@@ -33,8 +34,9 @@ def wait_until(predicate: Callable[[], bool], timeout_s: float = WAIT_S,
 
 def quiet_world(**overrides: Any) -> StubWorld:
     """A stub world with perfect sensors (tests that check numbers want no noise)."""
-    kwargs: dict[str, Any] = dict(gps_position_std_m=0.0, gps_velocity_std_m_s=0.0,
-                                  compass_std_rad=0.0, gyro_std_rad_s=0.0)
+    kwargs: dict[str, Any] = dict(
+        gps_position_std_m=0.0, gps_velocity_std_m_s=0.0, compass_std_rad=0.0, gyro_std_rad_s=0.0
+    )
     kwargs.update(overrides)
     return StubWorld(**kwargs)
 
@@ -44,8 +46,9 @@ class StubFactory:
         self.stubs: list[SitlStub] = []
         self.links: list[Link] = []
 
-    def udp(self, world: StubWorld | None = None, settings: StubSettings | None = None,
-            port: int = 0) -> tuple[SitlStub, int]:
+    def udp(
+        self, world: StubWorld | None = None, settings: StubSettings | None = None, port: int = 0
+    ) -> tuple[SitlStub, int]:
         transport = UdpTransport(LOOPBACK, port, listen=True)
         transport.open()
         stub = SitlStub(world or StubWorld(), transport, settings).start()
@@ -96,15 +99,18 @@ def gcs(mavutil_v2: Any) -> Iterator[Callable[..., Any]]:
     opened: list[Any] = []
 
     def connect(port: int, source_system: int = 255, source_component: int = 190) -> Any:
-        conn = mavutil_v2.mavlink_connection(f"udpout:{LOOPBACK}:{port}",
-                                             source_system=source_system,
-                                             source_component=source_component)
+        conn = mavutil_v2.mavlink_connection(
+            f"udpout:{LOOPBACK}:{port}",
+            source_system=source_system,
+            source_component=source_component,
+        )
         opened.append(conn)
         deadline = time.monotonic() + WAIT_S
         # udpout: the stub learns our address from our first frame, so speak first.
         while time.monotonic() < deadline:
-            conn.mav.heartbeat_send(mavutil_v2.mavlink.MAV_TYPE_GCS,
-                                    mavutil_v2.mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+            conn.mav.heartbeat_send(
+                mavutil_v2.mavlink.MAV_TYPE_GCS, mavutil_v2.mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0
+            )
             if conn.wait_heartbeat(timeout=0.5) is not None:
                 return conn
         raise AssertionError(f"no heartbeat from the stub on port {port}")

@@ -102,10 +102,12 @@ finite_or_not = st.one_of(
 
 
 @deterministic
-@given(finite_or_not, finite_or_not, st.sampled_from([None, *NeutralReason]),
-       st.sampled_from(PROFILES))
+@given(
+    finite_or_not, finite_or_not, st.sampled_from([None, *NeutralReason]), st.sampled_from(PROFILES)
+)
 def test_no_nan_inf_or_out_of_range_value_ever_reaches_the_encoded_message(
-        port, starboard, reason, profile):
+    port, starboard, reason, profile
+):
     codec = Codec(255, 191)
     frame = codec.encode(rc_override_message(guard(port, starboard, profile, reason), 1, 1))
     decoded = Codec(1, 1).decode(frame)
@@ -134,8 +136,12 @@ class Gate:
 
 @pytest.mark.parametrize(
     ("gate", "reason"),
-    [(Gate(alive=False), NeutralReason.LINK_LOST), (Gate(armed=False), NeutralReason.DISARMED),
-     (Gate(custom_mode=4), NeutralReason.WRONG_MODE), (Gate(), None)],
+    [
+        (Gate(alive=False), NeutralReason.LINK_LOST),
+        (Gate(armed=False), NeutralReason.DISARMED),
+        (Gate(custom_mode=4), NeutralReason.WRONG_MODE),
+        (Gate(), None),
+    ],
 )
 def test_commander_turns_vehicle_state_into_neutral_reasons(gate, reason, caplog):
     profile = PROFILES[0]

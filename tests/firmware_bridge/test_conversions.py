@@ -35,9 +35,19 @@ def angle_diff(a: float, b: float) -> float:
 
 @pytest.mark.parametrize(
     ("compass_deg", "enu_deg"),
-    [(0.0, 90.0), (90.0, 0.0), (180.0, -90.0), (-180.0, -90.0), (270.0, -180.0),
-     (-90.0, -180.0), (45.0, 45.0), (135.0, -45.0), (-135.0, -135.0), (179.9, -89.9),
-     (-179.9, -90.1)],
+    [
+        (0.0, 90.0),
+        (90.0, 0.0),
+        (180.0, -90.0),
+        (-180.0, -90.0),
+        (270.0, -180.0),
+        (-90.0, -180.0),
+        (45.0, 45.0),
+        (135.0, -45.0),
+        (-135.0, -135.0),
+        (179.9, -89.9),
+        (-179.9, -90.1),
+    ],
 )
 def test_ned_yaw_maps_to_enu_yaw_across_plus_minus_180(compass_deg: float, enu_deg: float):
     got = yaw_ned_to_enu_rad(math.radians(compass_deg))
@@ -100,8 +110,12 @@ def test_body_velocity_round_trip_against_a_rotation_matrix(u, v, yaw, ce, cn):
 
 
 @deterministic
-@given(st.floats(-60.0, 60.0), st.floats(-179.0, 179.0), st.floats(-500.0, 500.0),
-       st.floats(-500.0, 500.0))
+@given(
+    st.floats(-60.0, 60.0),
+    st.floats(-179.0, 179.0),
+    st.floats(-500.0, 500.0),
+    st.floats(-500.0, 500.0),
+)
 def test_geodetic_round_trip_and_flat_earth_sanity_bound(lat0, lon0, x, y):
     origin = GeodeticOrigin(lat0, lon0, 0.0)
     lat, lon, alt = enu_to_geodetic(x, y, 0.0, origin)

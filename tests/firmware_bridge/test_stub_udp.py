@@ -50,13 +50,20 @@ def test_arm_and_mode_change_are_acknowledged_and_show_in_the_heartbeat(stubs, g
     stub, port = stubs.udp()
     conn = gcs(port)
     assert command(conn, m.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == m.MAV_RESULT_ACCEPTED
-    assert command(conn, m.MAV_CMD_DO_SET_MODE, m.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
-                   RoverMode.GUIDED).result == m.MAV_RESULT_ACCEPTED
+    assert (
+        command(
+            conn, m.MAV_CMD_DO_SET_MODE, m.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, RoverMode.GUIDED
+        ).result
+        == m.MAV_RESULT_ACCEPTED
+    )
     assert stub.armed and stub.mode == RoverMode.GUIDED
-    assert wait_until(lambda: (hb := conn.recv_match(type="HEARTBEAT", blocking=True,
-                                                     timeout=1.0)) is not None
-                      and bool(hb.base_mode & m.MAV_MODE_FLAG_SAFETY_ARMED)
-                      and hb.custom_mode == RoverMode.GUIDED)
+    assert wait_until(
+        lambda: (
+            (hb := conn.recv_match(type="HEARTBEAT", blocking=True, timeout=1.0)) is not None
+            and bool(hb.base_mode & m.MAV_MODE_FLAG_SAFETY_ARMED)
+            and hb.custom_mode == RoverMode.GUIDED
+        )
+    )
     # SET_MODE (the older message) is answered as ArduPilot does: COMMAND_ACK, command 11.
     conn.mav.set_mode_send(1, m.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, RoverMode.HOLD)
     assert ack_for(conn, m.MAVLINK_MSG_ID_SET_MODE).result == m.MAV_RESULT_ACCEPTED
@@ -88,9 +95,15 @@ def test_parameters_list_read_and_set(stubs, gcs):
         msg = conn.recv_match(type="PARAM_VALUE", blocking=True, timeout=WAIT_S)
         assert msg is not None, f"only got {sorted(seen)}"
         seen[msg.param_id] = msg
-    expected = {"RC_OVERRIDE_TIME": 3.0, "SYSID_MYGCS": 255.0, "PILOT_STEER_TYPE": 1.0,
-                "FRAME_CLASS": 2.0, "SERVO1_FUNCTION": 73.0, "SERVO3_FUNCTION": 74.0,
-                "SYSID_THISMAV": 1.0}
+    expected = {
+        "RC_OVERRIDE_TIME": 3.0,
+        "SYSID_MYGCS": 255.0,
+        "PILOT_STEER_TYPE": 1.0,
+        "FRAME_CLASS": 2.0,
+        "SERVO1_FUNCTION": 73.0,
+        "SERVO3_FUNCTION": 74.0,
+        "SYSID_THISMAV": 1.0,
+    }
     assert expected.items() <= {k: v.param_value for k, v in seen.items()}.items()
     assert {v.param_count for v in seen.values()} == {len(DEFAULT_PARAMETERS)}
     assert sorted(v.param_index for v in seen.values()) == list(range(len(DEFAULT_PARAMETERS)))
@@ -108,12 +121,17 @@ def test_parameters_list_read_and_set(stubs, gcs):
 def test_message_interval_is_honoured_per_message(stubs, gcs):
     stub, port = stubs.udp()
     conn = gcs(port)
-    assert command(conn, m.MAV_CMD_SET_MESSAGE_INTERVAL, m.MAVLINK_MSG_ID_ATTITUDE,
-                   50_000).result == m.MAV_RESULT_ACCEPTED
-    assert command(conn, m.MAV_CMD_SET_MESSAGE_INTERVAL, m.MAVLINK_MSG_ID_SYS_STATUS,
-                   -1).result == m.MAV_RESULT_ACCEPTED
-    conn.mav.command_long_send(1, 1, m.MAV_CMD_GET_MESSAGE_INTERVAL, 0,
-                               m.MAVLINK_MSG_ID_ATTITUDE, 0, 0, 0, 0, 0, 0)
+    assert (
+        command(conn, m.MAV_CMD_SET_MESSAGE_INTERVAL, m.MAVLINK_MSG_ID_ATTITUDE, 50_000).result
+        == m.MAV_RESULT_ACCEPTED
+    )
+    assert (
+        command(conn, m.MAV_CMD_SET_MESSAGE_INTERVAL, m.MAVLINK_MSG_ID_SYS_STATUS, -1).result
+        == m.MAV_RESULT_ACCEPTED
+    )
+    conn.mav.command_long_send(
+        1, 1, m.MAV_CMD_GET_MESSAGE_INTERVAL, 0, m.MAVLINK_MSG_ID_ATTITUDE, 0, 0, 0, 0, 0, 0
+    )
     interval = conn.recv_match(type="MESSAGE_INTERVAL", blocking=True, timeout=WAIT_S)
     assert interval.message_id == m.MAVLINK_MSG_ID_ATTITUDE and interval.interval_us == 50_000
     # Count by the stub's own clock (time_boot_ms), not the wall clock: 20 Hz requested.
@@ -135,8 +153,9 @@ def test_message_interval_is_honoured_per_message(stubs, gcs):
 def test_request_message_returns_autopilot_version(stubs, gcs):
     _, port = stubs.udp()
     conn = gcs(port)
-    conn.mav.command_long_send(1, 1, m.MAV_CMD_REQUEST_MESSAGE, 0,
-                               m.MAVLINK_MSG_ID_AUTOPILOT_VERSION, 0, 0, 0, 0, 0, 0)
+    conn.mav.command_long_send(
+        1, 1, m.MAV_CMD_REQUEST_MESSAGE, 0, m.MAVLINK_MSG_ID_AUTOPILOT_VERSION, 0, 0, 0, 0, 0, 0
+    )
     version = conn.recv_match(type="AUTOPILOT_VERSION", blocking=True, timeout=WAIT_S)
     assert version is not None
     assert version.capabilities & m.MAV_PROTOCOL_CAPABILITY_MAVLINK2
@@ -145,9 +164,12 @@ def test_request_message_returns_autopilot_version(stubs, gcs):
 
 
 def test_ais_vessel_for_each_obstacle_moves_at_constant_velocity(stubs, gcs):
-    world = StubWorld(obstacles=[
-        StubObstacle(50.0, 0.0, 2.0, 1.0, math.radians(270.0), mmsi=111111111, name="west"),
-        StubObstacle(0.0, 80.0, 1.5, 0.0, 0.0)])
+    world = StubWorld(
+        obstacles=[
+            StubObstacle(50.0, 0.0, 2.0, 1.0, math.radians(270.0), mmsi=111111111, name="west"),
+            StubObstacle(0.0, 80.0, 1.5, 0.0, 0.0),
+        ]
+    )
     stub, port = stubs.udp(world)
     conn = gcs(port)
     reports = {}

@@ -21,8 +21,8 @@ ORIGIN = GeodeticOrigin(63.4389, 10.3995, 0.0)
 def gpi(x_m: float, y_m: float, vn: float = 0.0, ve: float = 0.0, t_ms: int = 1000):
     lat, lon, _ = enu_to_geodetic(x_m, y_m, 0.0, ORIGIN)
     return mavlink2.MAVLink_global_position_int_message(
-        t_ms, round(lat * 1e7), round(lon * 1e7), 0, 0, round(vn * 100), round(ve * 100), 0,
-        65535)
+        t_ms, round(lat * 1e7), round(lon * 1e7), 0, 0, round(vn * 100), round(ve * 100), 0, 65535
+    )
 
 
 def attitude(yaw_ned_rad: float, yawspeed: float = 0.0, t_ms: int = 1000):
@@ -110,11 +110,33 @@ def test_non_finite_attitude_is_a_reason_and_a_later_good_one_clears_it():
 def test_ais_vessel_becomes_a_contact_in_the_local_frame():
     tel = fed()
     lat, lon, _ = enu_to_geodetic(30.0, 40.0, 0.0, ORIGIN)
-    flags = (mavlink2.AIS_FLAGS_VALID_COG | mavlink2.AIS_FLAGS_VALID_VELOCITY
-             | mavlink2.AIS_FLAGS_VALID_DIMENSIONS)
-    tel.update(mavlink2.MAVLink_ais_vessel_message(
-        970000001, round(lat * 1e7), round(lon * 1e7), 27000, 27000, 150, 0, 0, 0, 3, 3, 2, 2,
-        b"", b"FERRY", 0, flags), 5.0)
+    flags = (
+        mavlink2.AIS_FLAGS_VALID_COG
+        | mavlink2.AIS_FLAGS_VALID_VELOCITY
+        | mavlink2.AIS_FLAGS_VALID_DIMENSIONS
+    )
+    tel.update(
+        mavlink2.MAVLink_ais_vessel_message(
+            970000001,
+            round(lat * 1e7),
+            round(lon * 1e7),
+            27000,
+            27000,
+            150,
+            0,
+            0,
+            0,
+            3,
+            3,
+            2,
+            2,
+            b"",
+            b"FERRY",
+            0,
+            flags,
+        ),
+        5.0,
+    )
     (c,) = tel.traffic(5.5)
     assert (c.x_m, c.y_m) == (pytest.approx(30.0, abs=0.02), pytest.approx(40.0, abs=0.02))
     assert c.speed_m_s == pytest.approx(1.5)

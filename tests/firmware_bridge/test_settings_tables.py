@@ -1,0 +1,53 @@
+"""Typed settings for the bridge: a [link] TOML table, the stub's world and its CLI."""
+
+from __future__ import annotations
+
+import tomllib
+
+import pytest
+
+from seadrone.firmware_bridge.link import LinkSettings
+from seadrone.firmware_bridge.settings import SettingsError, Table
+from seadrone.firmware_bridge.stub import StubSettings, StubWorld, main
+
+
+def table(text: str) -> Table:
+    return Table(tomllib.loads(text), "runtime.toml", "link")
+
+
+def test_link_table_fills_defaults_and_reads_every_key():
+    s = LinkSettings.from_table(
+        table(
+            'endpoint = "/dev/serial0"\nbaud = 115200\n'
+            'vehicle_timeout_s = 2.0\nsigning_key_path = "k.bin"'
+        )
+    )
+    assert s == LinkSettings(
+        "/dev/serial0", baud=115200, vehicle_timeout_s=2.0, signing_key_path="k.bin"
+    )
+    assert s.source_system == 255 and s.source_component == 191
+
+
+def test_link_table_refuses_unknown_keys_naming_file_and_key():
+    with pytest.raises(SettingsError, match=r"runtime.toml: link.buad: unknown key"):
+        LinkSettings.from_table(table('endpoint = "/dev/serial0"\nbuad = 57600'))
+
+
+def test_link_table_refuses_a_bad_value():
+    with pytest.raises(SettingsError, match=r"link.source_system: must be <= 255"):
+        LinkSettings.from_table(table('endpoint = "/dev/serial0"\nsource_system = 300'))
+
+
+def test_stub_world_and_settings_refuse_nonsense():
+    with pytest.raises(ValueError, match="start_state"):
+        StubWorld(start_state=(0.0, 0.0, float("nan"), 0.0, 0.0, 0.0))
+    with pytest.raises(ValueError, match="gps_position_std_m"):
+        StubWorld(gps_position_std_m=-1.0)
+    with pytest.raises(ValueError, match="unknown stub parameter 'RC_OVERIDE_TIME'"):
+        StubSettings(params={"RC_OVERIDE_TIME": 1.0})
+
+
+def test_stub_cli_refuses_a_bad_start_pose_with_one_line(capsys):
+    assert main(["--udp", "127.0.0.1:0", "--start", "1,2"]) == 2
+    err = capsys.readouterr().err
+    assert err.strip() == "stub: --start: expected 3 comma-separated numbers, got '1,2'"
