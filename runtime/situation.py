@@ -89,14 +89,24 @@ class EncounterConfig:
     min_closing_speed_m_s: float = 0.01
 
     def __post_init__(self) -> None:
-        _require(0.0 < self.head_on_half_angle_deg < 90.0, "head_on_half_angle_deg",
-                 "must be in (0, 90)")
-        _require(0.0 <= self.reciprocal_course_tolerance_deg < 90.0,
-                 "reciprocal_course_tolerance_deg", "must be in [0, 90)")
-        _require(90.0 <= self.stern_sector_from_deg < 180.0, "stern_sector_from_deg",
-                 "must be in [90, 180)")
-        _require(self.head_on_half_angle_deg < self.stern_sector_from_deg,
-                 "head_on_half_angle_deg", "must be smaller than stern_sector_from_deg")
+        _require(
+            0.0 < self.head_on_half_angle_deg < 90.0, "head_on_half_angle_deg", "must be in (0, 90)"
+        )
+        _require(
+            0.0 <= self.reciprocal_course_tolerance_deg < 90.0,
+            "reciprocal_course_tolerance_deg",
+            "must be in [0, 90)",
+        )
+        _require(
+            90.0 <= self.stern_sector_from_deg < 180.0,
+            "stern_sector_from_deg",
+            "must be in [90, 180)",
+        )
+        _require(
+            self.head_on_half_angle_deg < self.stern_sector_from_deg,
+            "head_on_half_angle_deg",
+            "must be smaller than stern_sector_from_deg",
+        )
         _require(self.stationary_speed_m_s >= 0.0, "stationary_speed_m_s", "must be >= 0")
         _require(self.min_closing_speed_m_s >= 0.0, "min_closing_speed_m_s", "must be >= 0")
 
@@ -132,8 +142,11 @@ class AssessorConfig:
     own_radius_m: float = 0.0
 
     def __post_init__(self) -> None:
-        _require(self.release_distance_m >= self.risk.safety_distance_m, "release_distance_m",
-                 "must be >= risk.safety_distance_m")
+        _require(
+            self.release_distance_m >= self.risk.safety_distance_m,
+            "release_distance_m",
+            "must be >= risk.safety_distance_m",
+        )
         _require(self.own_radius_m >= 0.0, "own_radius_m", "must be >= 0")
 
 
@@ -212,8 +225,14 @@ def relative_bearing_deg(own_xy: ArrayLike, own_yaw_rad: float, other_xy: ArrayL
     return wrap_deg_360(-math.degrees(ccw_rad))
 
 
-def cpa(own_xy: ArrayLike, own_v_enu: ArrayLike, other_xy: ArrayLike, other_v_enu: ArrayLike,
-        *, min_relative_speed_m_s: float = 1e-6) -> tuple[float, float]:
+def cpa(
+    own_xy: ArrayLike,
+    own_v_enu: ArrayLike,
+    other_xy: ArrayLike,
+    other_v_enu: ArrayLike,
+    *,
+    min_relative_speed_m_s: float = 1e-6,
+) -> tuple[float, float]:
     """Closest point of approach at constant velocities: ``(cpa_m, tcpa_s)``.
 
     |d + w t|² is a convex quadratic in t with its minimum at t = -d·w / |w|²; TCPA is
@@ -230,8 +249,9 @@ def cpa(own_xy: ArrayLike, own_v_enu: ArrayLike, other_xy: ArrayLike, other_v_en
     return float(math.hypot(*at_cpa)), tcpa_s
 
 
-def risk_of_collision(cpa_m: float, tcpa_s: float, config: RiskConfig | None = None,
-                      combined_radius_m: float = 0.0) -> bool:
+def risk_of_collision(
+    cpa_m: float, tcpa_s: float, config: RiskConfig | None = None, combined_radius_m: float = 0.0
+) -> bool:
     """Risk when the clearance at the CPA is below the safety distance within the window."""
     cfg = config or RiskConfig()
     return (cpa_m - combined_radius_m) < cfg.safety_distance_m and tcpa_s <= cfg.time_window_s
@@ -241,9 +261,14 @@ def _in_stern_sector(bearing_deg: float, cfg: EncounterConfig) -> bool:
     return cfg.stern_sector_from_deg < bearing_deg < _FULL_TURN_DEG - cfg.stern_sector_from_deg
 
 
-def classify_encounter(own_xy: ArrayLike, own_yaw_rad: float, own_speed_m_s: float,
-                       other_xy: ArrayLike, other_velocity_enu: ArrayLike,
-                       config: EncounterConfig | None = None) -> Encounter:
+def classify_encounter(
+    own_xy: ArrayLike,
+    own_yaw_rad: float,
+    own_speed_m_s: float,
+    other_xy: ArrayLike,
+    other_velocity_enu: ArrayLike,
+    config: EncounterConfig | None = None,
+) -> Encounter:
     """COLREG encounter of own ship (moving at ``own_speed_m_s`` along its heading) with another.
 
     See the module docstring for the sectors and the order of the tests. The result depends
@@ -251,12 +276,24 @@ def classify_encounter(own_xy: ArrayLike, own_yaw_rad: float, own_speed_m_s: flo
     and mirroring it left/right swaps ``crossing_give_way`` and ``crossing_stand_on``.
     """
     v_o = own_speed_m_s * np.array([math.cos(own_yaw_rad), math.sin(own_yaw_rad)])
-    return _classify(_xy(own_xy, "own_xy"), own_yaw_rad, v_o, _xy(other_xy, "other_xy"),
-                     _xy(other_velocity_enu, "other_velocity_enu"), config or EncounterConfig())
+    return _classify(
+        _xy(own_xy, "own_xy"),
+        own_yaw_rad,
+        v_o,
+        _xy(other_xy, "other_xy"),
+        _xy(other_velocity_enu, "other_velocity_enu"),
+        config or EncounterConfig(),
+    )
 
 
-def _classify(p_o: np.ndarray, own_yaw_rad: float, v_o: np.ndarray, p_t: np.ndarray,
-              v_t: np.ndarray, cfg: EncounterConfig) -> Encounter:
+def _classify(
+    p_o: np.ndarray,
+    own_yaw_rad: float,
+    v_o: np.ndarray,
+    p_t: np.ndarray,
+    v_t: np.ndarray,
+    cfg: EncounterConfig,
+) -> Encounter:
     """``classify_encounter`` with own velocity over ground given as a vector."""
     d = p_t - p_o
     range_m = float(math.hypot(*d))
@@ -311,8 +348,13 @@ def own_side(own_state: Sequence[float] | np.ndarray, other_xy: ArrayLike) -> Si
     return _side_of(p_o, yaw, _xy(other_xy, "other_xy"))
 
 
-def side_at_cpa(own_xy: ArrayLike, own_yaw_rad: float, own_v_enu: ArrayLike,
-                other_xy: ArrayLike, other_v_enu: ArrayLike) -> Side:
+def side_at_cpa(
+    own_xy: ArrayLike,
+    own_yaw_rad: float,
+    own_v_enu: ArrayLike,
+    other_xy: ArrayLike,
+    other_v_enu: ArrayLike,
+) -> Side:
     """Side of own ship on which the other passes at the CPA, both at constant velocity.
 
     Own heading is taken as constant (``own_yaw_rad``) until the CPA. For a recorded run,
@@ -344,8 +386,9 @@ class Assessor:
         """The role currently held towards ``vessel_id`` (``none`` if there is none)."""
         return self._roles.get(vessel_id, "none")
 
-    def assess(self, own_state: Sequence[float] | np.ndarray,
-               vessels: Iterable[OtherVessel]) -> list[Assessment]:
+    def assess(
+        self, own_state: Sequence[float] | np.ndarray, vessels: Iterable[OtherVessel]
+    ) -> list[Assessment]:
         """Assess every vessel against own state [x, y, yaw, u, v, r]; input order is kept."""
         cfg = self.config
         p_o, yaw, v_o = _own_pose(own_state)
@@ -371,10 +414,19 @@ class Assessor:
             if held is None and risk and geometry != "none":
                 held = geometry
                 self._roles[vessel.id] = held
-            out.append(Assessment(
-                vessel_id=vessel.id, role=held or "none", geometry=geometry, risk=risk,
-                range_m=range_m, relative_bearing_deg=relative_bearing_deg(p_o, yaw, p_t),
-                cpa_m=cpa_m, tcpa_s=tcpa_s, side=_side_of(p_o, yaw, p_t)))
+            out.append(
+                Assessment(
+                    vessel_id=vessel.id,
+                    role=held or "none",
+                    geometry=geometry,
+                    risk=risk,
+                    range_m=range_m,
+                    relative_bearing_deg=relative_bearing_deg(p_o, yaw, p_t),
+                    cpa_m=cpa_m,
+                    tcpa_s=tcpa_s,
+                    side=_side_of(p_o, yaw, p_t),
+                )
+            )
         for gone in set(self._roles) - seen:
             del self._roles[gone]
         return out

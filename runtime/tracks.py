@@ -72,14 +72,21 @@ class TrackerConfig:
     risk_horizon_s: float = 300.0
 
     def __post_init__(self) -> None:
-        for name in ("position_sigma_m", "velocity_sigma_m_s", "initial_velocity_sigma_m_s",
-                     "max_age_s", "default_radius_m", "risk_horizon_s"):
+        for name in (
+            "position_sigma_m",
+            "velocity_sigma_m_s",
+            "initial_velocity_sigma_m_s",
+            "max_age_s",
+            "default_radius_m",
+            "risk_horizon_s",
+        ):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0.0):
                 raise ValueError(f"{name}: must be finite and > 0, got {value!r}")
         if not (math.isfinite(self.accel_noise_m2_s3) and self.accel_noise_m2_s3 >= 0.0):
-            raise ValueError(f"accel_noise_m2_s3: must be finite and >= 0, "
-                             f"got {self.accel_noise_m2_s3!r}")
+            raise ValueError(
+                f"accel_noise_m2_s3: must be finite and >= 0, got {self.accel_noise_m2_s3!r}"
+            )
 
 
 @dataclass(frozen=True)
@@ -157,12 +164,18 @@ def predict(track: Track, times_s: ArrayLike) -> np.ndarray:
     return track.xy + (t - track.time_s) * track.v_enu
 
 
-def radius_from_dimensions(to_bow_m: float | None, to_stern_m: float | None,
-                           to_port_m: float | None, to_starboard_m: float | None,
-                           default_radius_m: float) -> float:
+def radius_from_dimensions(
+    to_bow_m: float | None,
+    to_stern_m: float | None,
+    to_port_m: float | None,
+    to_starboard_m: float | None,
+    default_radius_m: float,
+) -> float:
     """Radius of the circle about the antenna that encloses the hull (see module docstring)."""
-    dims = [0.0 if d is None or not math.isfinite(d) or d < 0.0 else float(d)
-            for d in (to_bow_m, to_stern_m, to_port_m, to_starboard_m)]
+    dims = [
+        0.0 if d is None or not math.isfinite(d) or d < 0.0 else float(d)
+        for d in (to_bow_m, to_stern_m, to_port_m, to_starboard_m)
+    ]
     bow, stern, port, starboard = dims
     if not any(dims):
         return default_radius_m
@@ -178,15 +191,17 @@ def _finite(name: str, *values: float) -> None:
 class _Filter:
     """The mutable Kalman state behind one track."""
 
-    def __init__(self, time_s: float, pos: np.ndarray, vel: np.ndarray | None,
-                 cfg: TrackerConfig) -> None:
+    def __init__(
+        self, time_s: float, pos: np.ndarray, vel: np.ndarray | None, cfg: TrackerConfig
+    ) -> None:
         self.time_s = time_s
         self.state = np.vstack([pos, np.zeros(2) if vel is None else vel])  # rows p, v
         vel_sigma = cfg.initial_velocity_sigma_m_s if vel is None else cfg.velocity_sigma_m_s
         self.cov = np.diag([cfg.position_sigma_m**2, vel_sigma**2])
 
-    def step(self, time_s: float, pos: np.ndarray, vel: np.ndarray | None,
-             cfg: TrackerConfig) -> None:
+    def step(
+        self, time_s: float, pos: np.ndarray, vel: np.ndarray | None, cfg: TrackerConfig
+    ) -> None:
         dt = time_s - self.time_s
         f = np.array([[1.0, dt], [0.0, 1.0]])
         q = cfg.accel_noise_m2_s3 * np.array([[dt**3 / 3.0, dt**2 / 2.0], [dt**2 / 2.0, dt]])
@@ -212,8 +227,9 @@ class _Filter:
 class Tracker:
     """Tracks of any number of vessels, keyed by id (MMSI for AIS)."""
 
-    def __init__(self, config: TrackerConfig | None = None,
-                 geodetic_to_enu: GeodeticToEnu | None = None) -> None:
+    def __init__(
+        self, config: TrackerConfig | None = None, geodetic_to_enu: GeodeticToEnu | None = None
+    ) -> None:
         self.config = config or TrackerConfig()
         self._geodetic_to_enu = geodetic_to_enu
         self._filters: dict[TrackId, _Filter] = {}
@@ -240,8 +256,7 @@ class Tracker:
             vel = np.array([obs.vx_m_s, obs.vy_m_s], dtype=float)
         return self._fold(obs.id, obs.time_s, pos, vel, obs.radius_m, obs.source)
 
-    def ingest_ais(self, record: AisRecord,
-                   geodetic_to_enu: GeodeticToEnu | None = None) -> Track:
+    def ingest_ais(self, record: AisRecord, geodetic_to_enu: GeodeticToEnu | None = None) -> Track:
         """Fold one AIS record in; lat/lon go through the given (or the constructor's) converter."""
         to_enu = geodetic_to_enu or self._geodetic_to_enu
         if to_enu is None:
@@ -263,8 +278,15 @@ class Tracker:
         _finite("geodetic_to_enu result", *pos)
         return self._fold(record.mmsi, record.time_s, pos, vel, radius_m, record.source)
 
-    def _fold(self, track_id: TrackId, time_s: float, pos: np.ndarray, vel: np.ndarray | None,
-              radius_m: float | None, source: str) -> Track:
+    def _fold(
+        self,
+        track_id: TrackId,
+        time_s: float,
+        pos: np.ndarray,
+        vel: np.ndarray | None,
+        radius_m: float | None,
+        source: str,
+    ) -> Track:
         cfg = self.config
         if radius_m is not None and not (math.isfinite(radius_m) and radius_m >= 0.0):
             raise ValueError(f"radius_m: must be finite and >= 0, got {radius_m!r}")
@@ -280,17 +302,25 @@ class Tracker:
         if time_s < filt.time_s:
             return self._track(track_id)
         filt.step(time_s, pos, vel, cfg)
-        self._meta[track_id] = (old_radius_m if radius_m is None else radius_m, source,
-                                updates + 1)
+        self._meta[track_id] = (old_radius_m if radius_m is None else radius_m, source, updates + 1)
         return self._track(track_id)
 
     def _track(self, track_id: TrackId) -> Track:
         filt = self._filters[track_id]
         radius_m, source, updates = self._meta[track_id]
         (x, y), (vx, vy) = filt.state
-        return Track(id=track_id, time_s=filt.time_s, last_update_s=filt.time_s,
-                     x_m=float(x), y_m=float(y), vx_m_s=float(vx), vy_m_s=float(vy),
-                     radius_m=radius_m, source=source, updates=updates)
+        return Track(
+            id=track_id,
+            time_s=filt.time_s,
+            last_update_s=filt.time_s,
+            x_m=float(x),
+            y_m=float(y),
+            vx_m_s=float(vx),
+            vy_m_s=float(vy),
+            radius_m=radius_m,
+            source=source,
+            updates=updates,
+        )
 
     def get(self, track_id: TrackId) -> Track | None:
         """The track at its last update, or ``None``."""
@@ -304,8 +334,13 @@ class Tracker:
             del self._meta[i]
         return stale
 
-    def tracks(self, now_s: float, own_xy: ArrayLike | None = None,
-               own_v_enu: ArrayLike | None = None, order: SortOrder = "distance") -> list[Track]:
+    def tracks(
+        self,
+        now_s: float,
+        own_xy: ArrayLike | None = None,
+        own_v_enu: ArrayLike | None = None,
+        order: SortOrder = "distance",
+    ) -> list[Track]:
         """Live (not stale) tracks extrapolated to ``now_s``, sorted by ``order``.
 
         * ``distance``: clearance now (range to ``own_xy`` less the vessel's radius);
@@ -314,8 +349,11 @@ class Tracker:
         * ``id``: by id (the default without ``own_xy``).
         Stale tracks are skipped, not removed: call ``expire`` for that.
         """
-        live = [self._track(i).at(now_s) for i, f in self._filters.items()
-                if now_s - f.time_s <= self.config.max_age_s]
+        live = [
+            self._track(i).at(now_s)
+            for i, f in self._filters.items()
+            if now_s - f.time_s <= self.config.max_age_s
+        ]
         if own_xy is None or order == "id":
             return sorted(live, key=lambda t: str(t.id))
         p_o = np.asarray(own_xy, dtype=float).reshape(2)

@@ -7,6 +7,7 @@ from typing import get_args
 
 import numpy as np
 import pytest
+
 from seadrone.runtime.situation import (
     Assessor,
     AssessorConfig,
@@ -38,9 +39,15 @@ def _yaw_rad(heading_deg: float) -> float:
     return math.radians(90.0 - heading_deg)
 
 
-def picture(bearing_deg: float, range_m: float, rel_course_deg: float, other_speed_m_s: float,
-            own_speed_m_s: float, own_heading_deg: float = 0.0,
-            origin: tuple[float, float] = (0.0, 0.0)) -> tuple:
+def picture(
+    bearing_deg: float,
+    range_m: float,
+    rel_course_deg: float,
+    other_speed_m_s: float,
+    own_speed_m_s: float,
+    own_heading_deg: float = 0.0,
+    origin: tuple[float, float] = (0.0, 0.0),
+) -> tuple:
     """Arguments of classify_encounter for a geometry given relative to own heading."""
     own_xy = np.asarray(origin, dtype=float)
     other_xy = own_xy + range_m * _unit(own_heading_deg + bearing_deg)
@@ -125,7 +132,8 @@ def test_bearing_and_course_conventions() -> None:
 
 @pytest.mark.parametrize("name,geometry,expected", CASES, ids=[c[0] for c in CASES])
 def test_each_encounter_type_is_the_same_at_every_own_heading(
-        name: str, geometry: tuple[float, float, float, float, float], expected: str) -> None:
+    name: str, geometry: tuple[float, float, float, float, float], expected: str
+) -> None:
     for heading_deg in OWN_HEADINGS_DEG:
         for origin in [(0.0, 0.0), (-1234.5, 987.6)]:
             args = picture(*geometry, own_heading_deg=heading_deg, origin=origin)
@@ -134,16 +142,27 @@ def test_each_encounter_type_is_the_same_at_every_own_heading(
 
 def test_every_result_is_a_documented_encounter_name() -> None:
     names = set(get_args(Encounter))
-    assert names == {"head_on", "crossing_give_way", "crossing_stand_on", "overtaking",
-                     "overtaken", "none"}
+    assert names == {
+        "head_on",
+        "crossing_give_way",
+        "crossing_stand_on",
+        "overtaking",
+        "overtaken",
+        "none",
+    }
     assert {expected for _, _, expected in CASES} == names
 
 
 def test_rotating_random_pictures_keeps_the_encounter() -> None:
     rng = np.random.default_rng(11)
     for _ in range(300):
-        geometry = (rng.uniform(0, 360), rng.uniform(20, 400), rng.uniform(0, 360),
-                    rng.uniform(0.3, 4), rng.uniform(0, 4))
+        geometry = (
+            rng.uniform(0, 360),
+            rng.uniform(20, 400),
+            rng.uniform(0, 360),
+            rng.uniform(0.3, 4),
+            rng.uniform(0, 4),
+        )
         base = classify_encounter(*picture(*geometry))
         for heading_deg in rng.uniform(-720, 720, 4):
             assert classify_encounter(*picture(*geometry, own_heading_deg=heading_deg)) == base
@@ -233,10 +252,21 @@ def test_side_at_cpa_is_where_the_vessel_passes() -> None:
     assert side_at_cpa((0, 0), north, (0, 2), (-50, 30), (2, 0)) == "port"
 
 
-def _track(x: float, y: float, vx: float, vy: float, radius_m: float = 0.0,
-           track_id: int = 1) -> Track:
-    return Track(id=track_id, time_s=0.0, last_update_s=0.0, x_m=x, y_m=y, vx_m_s=vx, vy_m_s=vy,
-                 radius_m=radius_m, source="test", updates=1)
+def _track(
+    x: float, y: float, vx: float, vy: float, radius_m: float = 0.0, track_id: int = 1
+) -> Track:
+    return Track(
+        id=track_id,
+        time_s=0.0,
+        last_update_s=0.0,
+        x_m=x,
+        y_m=y,
+        vx_m_s=vx,
+        vy_m_s=vy,
+        radius_m=radius_m,
+        source="test",
+        updates=1,
+    )
 
 
 def _state(x: float, y: float, heading_deg: float, speed_m_s: float) -> list[float]:

@@ -6,6 +6,7 @@ import math
 
 import numpy as np
 import pytest
+
 from seadrone.runtime.situation import Assessor
 from seadrone.runtime.tracks import (
     AisRecord,
@@ -115,9 +116,18 @@ def test_tracks_are_extrapolated_to_now() -> None:
 
 def test_ais_record_goes_through_the_injected_converter() -> None:
     tracker = Tracker(geodetic_to_enu=flat_earth)
-    rec = AisRecord(mmsi=244_123_456, time_s=3.0, lat_deg=0.001, lon_deg=-0.002, cog_deg=90.0,
-                    sog_m_s=2.0, to_bow_m=30.0, to_stern_m=10.0, to_port_m=4.0,
-                    to_starboard_m=6.0)
+    rec = AisRecord(
+        mmsi=244_123_456,
+        time_s=3.0,
+        lat_deg=0.001,
+        lon_deg=-0.002,
+        cog_deg=90.0,
+        sog_m_s=2.0,
+        to_bow_m=30.0,
+        to_stern_m=10.0,
+        to_port_m=4.0,
+        to_starboard_m=6.0,
+    )
     track = tracker.ingest_ais(rec)
     assert track.id == 244_123_456 and track.source == "ais"
     expected_xy = (-0.002 * METRES_PER_DEG, 0.001 * METRES_PER_DEG)
@@ -126,8 +136,9 @@ def test_ais_record_goes_through_the_injected_converter() -> None:
     assert track.course_deg == pytest.approx(90.0)
     assert track.radius_m == pytest.approx(math.hypot(30.0, 6.0))
     # A later position report without static data keeps the radius; COG 180 = south.
-    later = AisRecord(mmsi=244_123_456, time_s=4.0, lat_deg=0.001, lon_deg=-0.002,
-                      cog_deg=180.0, sog_m_s=1.0)
+    later = AisRecord(
+        mmsi=244_123_456, time_s=4.0, lat_deg=0.001, lon_deg=-0.002, cog_deg=180.0, sog_m_s=1.0
+    )
     assert tracker.ingest_ais(later).radius_m == pytest.approx(math.hypot(30.0, 6.0))
 
 
