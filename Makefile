@@ -6,6 +6,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 SEADRONE := $(VENV)/bin/seadrone
 LIB := generated/build/libseadrone_mpc.so
+FASTLIB := generated/build/libseadrone_sqp.so
 APT_PACKAGES := coinor-libipopt-dev pkg-config gcc make python3-venv python3-dev socat
 SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 
@@ -35,7 +36,10 @@ codegen: setup
 $(LIB): generated/seadrone_mpc.c generated/seadrone_mpc.h scripts/build-solver | apt
 	scripts/build-solver $(LIB)
 
-build: apt $(LIB)
+$(FASTLIB): generated/seadrone_sqp.c scripts/build-fast-solver | apt
+	scripts/build-fast-solver $(FASTLIB)
+
+build: apt $(LIB) $(FASTLIB)
 
 # ---- use ----------------------------------------------------------------------------------
 test: setup build
@@ -54,3 +58,22 @@ lint: setup
 
 clean:
 	rm -rf generated/build out
+
+# ---- Raspberry Pi: deploy over ssh, arm64 proof under qemu (deploy/README.md) -------------
+# Not part of `make test`: deploy-test needs apt, sshd and PyPI; pi-check runs for minutes.
+.PHONY: deploy undeploy deploy-test pi-check
+PI_CHECK_SUITES ?= bookworm trixie
+
+deploy:
+	@test -n "$(PI)" || { echo "usage: make deploy PI=user@host [CONFIG=my.toml] [SSH_OPTS='-o Port=22 -i key']" >&2; exit 2; }
+	deploy/deploy.sh deploy "$(PI)"
+
+undeploy:
+	@test -n "$(PI)" || { echo "usage: make undeploy PI=user@host [KEEP_CONFIG=1] [KEEP_PACKAGES=1]" >&2; exit 2; }
+	deploy/deploy.sh undeploy "$(PI)"
+
+deploy-test:
+	$(SUDO) deploy/deploy-test.sh
+
+pi-check: setup
+	$(SUDO) deploy/pi-check.sh $(PI_CHECK_SUITES)

@@ -176,13 +176,14 @@ def _write_atomic(path: Path, text: str) -> None:
     try:
         with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as f:
             f.write(text)
+        os.chmod(tmp, 0o644)  # mkstemp makes 0600; these are ordinary source files
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
 
 
-def manifest(cfg: OcpConfig, c_sha256: str) -> dict[str, Any]:
+def manifest(cfg: OcpConfig, c_sha256: str, fast: dict[str, Any]) -> dict[str, Any]:
     _, lay = build_nlp(cfg)
     profile = load_profile(DEFAULT_PROFILE)
     return {
@@ -214,6 +215,7 @@ def manifest(cfg: OcpConfig, c_sha256: str) -> dict[str, Any]:
         "return_codes": {"0": "solved", "1": "failed", "2": "iteration or time limit"},
         "default_profile": {"name": profile.name, "model": profile.model_vector().tolist()},
         "c_sha256": c_sha256,
+        "fast_solver": fast,
     }
 
 
@@ -272,12 +274,17 @@ def generate(out_dir: Path = GENERATED_DIR, cfg: OcpConfig | None = None) -> dic
         SZ_W=solver.sz_w(),
     )
     c_sha = hashlib.sha256(src.encode()).hexdigest()
-    man = manifest(cfg, c_sha)
+    from .codegen_fast import generate_fast
+
+    fast = generate_fast(out_dir, cfg)
+    man = manifest(cfg, c_sha, fast)
     man["manifest_id"] = body_hash
     out_dir.mkdir(parents=True, exist_ok=True)
     paths = {
         "c": out_dir / f"{NAME}.c",
         "h": out_dir / f"{NAME}.h",
+        "sqp_c": out_dir / "seadrone_sqp.c",
+        "sqp_h": out_dir / "seadrone_sqp.h",
         "manifest": out_dir / "manifest.json",
     }
     _write_atomic(paths["c"], src)

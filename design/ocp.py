@@ -73,6 +73,7 @@ class OcpConfig:
     ipopt_common: dict[str, Any] = field(default_factory=dict)
     ipopt_cold: dict[str, Any] = field(default_factory=dict)
     ipopt_warm: dict[str, Any] = field(default_factory=dict)
+    sqp: dict[str, Any] = field(default_factory=dict)
 
 
 def load_config(path: Path = CONFIG_PATH, **override: Any) -> OcpConfig:
@@ -81,6 +82,7 @@ def load_config(path: Path = CONFIG_PATH, **override: Any) -> OcpConfig:
     wt = t.table("weights", required=True)
     sc = t.table("scaling", required=True)
     ip = t.table("ipopt", required=True)
+    sq = t.table("sqp", required=True)
     cfg = dict(
         steps=hz.integer("steps", minimum=2),
         step_s=hz.number("step_s", positive=True),
@@ -91,8 +93,10 @@ def load_config(path: Path = CONFIG_PATH, **override: Any) -> OcpConfig:
         ipopt_common=dict(ip.raw("common") or {}),
         ipopt_cold=dict(ip.raw("cold") or {}),
         ipopt_warm=dict(ip.raw("warm") or {}),
+        sqp={k: sq.number(k, positive=True) for k in ("max_iter", "tol_pr", "tol_du")},
     )
-    for tab in (hz, wt, sc, t):
+    cfg["sqp"]["max_iter"] = int(cfg["sqp"]["max_iter"])
+    for tab in (hz, wt, sc, sq, t):
         tab.finish()
     cfg.update(override)
     return OcpConfig(**cfg)  # type: ignore[arg-type]
@@ -153,6 +157,11 @@ class ParameterLayout:
 
 def build_nlp(cfg: OcpConfig) -> tuple[dict[str, ca.SX], ParameterLayout]:
     """The NLP ``{x, p, f, g}`` for CasADi's ``nlpsol``. Bounds are set by the caller."""
+    nlp, lay, _ = _build(cfg)
+    return nlp, lay
+
+
+def _build(cfg: OcpConfig) -> tuple[dict[str, ca.SX], ParameterLayout, ca.SX]:
     n, k_slots, dt = cfg.steps, cfg.obstacle_slots, cfg.step_s
     lay = ParameterLayout(n, k_slots)
     X = ca.SX.sym("X", vm.NX, n + 1)
@@ -175,28 +184,40 @@ def build_nlp(cfg: OcpConfig) -> tuple[dict[str, ca.SX], ParameterLayout]:
     F = vm.discrete_dynamics(dt, cfg.rk4_substeps)
     ts = cfg.thrust_scale_n
 
-    def tracking(xk: ca.SX, rk: ca.SX) -> tuple[ca.SX, ca.SX, ca.SX]:
-        pos = (xk[0] - rk[0]) ** 2 + (xk[1] - rk[1]) ** 2
-        head = 2.0 * (1.0 - ca.cos(xk[2] - rk[2]))
-        surge = (xk[3] - rk[3]) ** 2
-        return pos, head, surge
+    # The cost is a sum of squared residuals plus the slacks' linear penalty, so that the
+    # real-time-iteration solver can use its Gauss-Newton Hessian (always convex). The
+    # heading residual 2 sin(e/2) squares to 2 (1 - cos e): wrapped, smooth.
+    residuals: list[ca.SX] = []
 
-    J = 0
+    def add(weight: ca.SX, r: ca.SX) -> None:
+        residuals.append(ca.sqrt(weight) * r)
+
+    def tracking(xk: ca.SX, rk: ca.SX, w_pos: ca.SX, w_head: ca.SX, w_surge: ca.SX) -> None:
+        add(w_pos, xk[0] - rk[0])
+        add(w_pos, xk[1] - rk[1])
+        add(w_head, 2.0 * ca.sin(0.5 * (xk[2] - rk[2])))
+        add(w_surge, xk[3] - rk[3])
+
     g = [X[:, 0] - x0]
     u_last = thrust_prev
     for k in range(n):
         xk, uk = X[:, k], U[:, k]
-        pos, head, surge = tracking(xk, ref[:, k])
-        J += wv["position"] * pos + wv["heading"] * head + wv["surge"] * surge
-        J += wv["sway"] * xk[4] ** 2 + wv["yaw_rate"] * xk[5] ** 2
-        J += wv["thrust"] * ca.sumsqr(uk / ts) + wv["thrust_rate"] * ca.sumsqr((uk - u_last) / ts)
+        tracking(xk, ref[:, k], wv["position"], wv["heading"], wv["surge"])
+        add(wv["sway"], xk[4])
+        add(wv["yaw_rate"], xk[5])
+        for i in range(vm.NU):
+            add(wv["thrust"], uk[i] / ts)
+            add(wv["thrust_rate"], (uk[i] - u_last[i]) / ts)
         u_last = uk
         g.append(X[:, k + 1] - F(xk, uk, current, theta))
-    pos, head, surge = tracking(X[:, n], ref[:, n])
-    J += wv["terminal_position"] * pos + wv["terminal_heading"] * head
-    J += wv["terminal_velocity"] * (surge + X[4, n] ** 2 + X[5, n] ** 2)
+    tracking(
+        X[:, n], ref[:, n], wv["terminal_position"], wv["terminal_heading"], wv["terminal_velocity"]
+    )
+    add(wv["terminal_velocity"], X[4, n])
+    add(wv["terminal_velocity"], X[5, n])
 
     sep = []
+    linear = 0
     for k in range(1, n + 1):
         for j in range(k_slots):
             ox = obs[0, j] + obs[2, j] * (k * dt)
@@ -204,7 +225,16 @@ def build_nlp(cfg: OcpConfig) -> tuple[dict[str, ca.SX], ParameterLayout]:
             dist = ca.sqrt((X[0, k] - ox) ** 2 + (X[1, k] - oy) ** 2 + DISTANCE_EPS_M2)
             s = S[j, k - 1]
             sep.append(dist + s - obs[4, j])
-            J += wv["slack_linear"] * s + wv["slack_quadratic"] * s**2
+            linear += wv["slack_linear"] * s
+            add(wv["slack_quadratic"], s)
+    r = ca.vertcat(*residuals)
+    J = ca.sumsqr(r) + linear
     w = ca.vertcat(ca.vec(X), ca.vec(U), ca.vec(S))
     nlp = {"x": w, "p": p, "f": J, "g": ca.vertcat(*g, *sep)}
-    return nlp, lay
+    return nlp, lay, r
+
+
+def build_gauss_newton(cfg: OcpConfig) -> tuple[dict[str, ca.SX], ca.SX, ParameterLayout]:
+    """The NLP of :func:`build_nlp` and its residual vector ``r`` (``f = |r|^2 + linear``)."""
+    nlp, lay, r = _build(cfg)
+    return nlp, r, lay

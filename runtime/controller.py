@@ -136,6 +136,10 @@ class Controller:
         self._thrust_prev = plan.thrust_n.copy()
         return plan
 
+    def prepare(self) -> None:
+        """After the command is out: let the solver prepare the next step (RTI only)."""
+        self.solver.prepare_next(self.config.control_period_s)
+
     def at_rest(self, state: np.ndarray) -> bool:
         return (
             math.hypot(state[3], state[4]) <= self.config.rest_speed_m_s

@@ -33,6 +33,7 @@ class GuidanceConfig:
     corner_speed_ratio_min: float = 0.3
     arrival_radius_m: float = 1.5
     grid_m: float = 0.25
+    search_ahead_m: float = 20.0
 
 
 @dataclass(frozen=True)
@@ -139,6 +140,10 @@ class RouteGuidance:
             )
         )
         for i in range(first, len(self._lengths)):
+            # Only legs near the current progress: where a route crosses itself (a figure of
+            # eight, a survey's return leg) the nearest segment may be far ahead on the route.
+            if self._cum[i] > self._s + self.config.search_ahead_m:
+                break
             a, b = self.points[i], self.points[i + 1]
             t = float(np.clip(np.dot(p - a, b - a) / self._lengths[i] ** 2, 0.0, 1.0))
             q = a + t * (b - a)

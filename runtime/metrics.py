@@ -34,6 +34,7 @@ class History:
     iterations: list[int] = field(default_factory=list)
     cross_track_m: list[float] = field(default_factory=list)
     obstacles_xy: list[np.ndarray] = field(default_factory=list)  # (n_obs, 2) per row
+    ipopt_fallbacks: list[bool] = field(default_factory=list)  # the fast backend failed
 
     def add(
         self,
@@ -45,6 +46,7 @@ class History:
         iterations: int,
         cross_track_m: float,
         obstacles_xy: np.ndarray,
+        ipopt_fallback: bool = False,
     ) -> None:
         self.t_s.append(t_s)
         self.states.append(np.asarray(state, dtype=float).copy())
@@ -54,6 +56,7 @@ class History:
         self.iterations.append(int(iterations))
         self.cross_track_m.append(float(cross_track_m))
         self.obstacles_xy.append(np.asarray(obstacles_xy, dtype=float).reshape(-1, 2).copy())
+        self.ipopt_fallbacks.append(bool(ipopt_fallback))
 
 
 def wrap_deg(a: float) -> float:
@@ -159,6 +162,7 @@ def result_json(
         "max_cross_track_m": round(max((abs(c) for c in history.cross_track_m), default=0.0), 3),
         "solve_ms": percentiles_ms(history.solve_ms),
         "solver_failures": failures,
+        "ipopt_fallbacks": int(sum(history.ipopt_fallbacks)),
         "steps": len(history.t_s),
         "profile": scenario.profile.name,
     }

@@ -48,10 +48,15 @@ def controller_config(scenario: Scenario) -> ControllerConfig:
 
 
 def simulate(
-    scenario: Scenario, solver: MpcSolver | None = None, config: ControllerConfig | None = None
+    scenario: Scenario,
+    solver: MpcSolver | None = None,
+    config: ControllerConfig | None = None,
+    backend: str = "ipopt",
 ) -> SimulationRun:
     cfg = config or controller_config(scenario)
-    solver = solver or MpcSolver.load(scenario.profile, weights=cfg.weights or None)
+    solver = solver or MpcSolver.load(
+        scenario.profile, weights=cfg.weights or None, backend=backend
+    )
     solver.reset()
     ctrl = Controller.for_scenario(scenario, solver, cfg)
     plant = Plant(
@@ -64,15 +69,24 @@ def simulate(
     for k in range(steps):
         t = k * period
         plan = ctrl.step(plant.state, t, vessels_at(scenario, t))
+        ctrl.prepare()
         state = plant.step(plan.thrust_n, period)
         t_next = (k + 1) * period
         cross = ctrl.guidance.progress(state[0], state[1]).cross_track_m
         obs_xy = np.array([o.position_at(t_next) for o in scenario.obstacles]).reshape(-1, 2)
         history.add(
-            t_next, state, plan.thrust_n, plan.solve_ms, plan.status, plan.iterations, cross, obs_xy
+            t_next,
+            state,
+            plan.thrust_n,
+            plan.solve_ms,
+            plan.status,
+            plan.iterations,
+            cross,
+            obs_xy,
+            plan.fallback_to_ipopt,
         )
         if within_goal(scenario, state) and ctrl.at_rest(state):
             reached, t_goal = True, t_next
             break
-    result = result_json(scenario, history, "simulate", reached, t_goal)
+    result = result_json(scenario, history, "simulate", reached, t_goal, {"solver": solver.backend})
     return SimulationRun(scenario, history, result)

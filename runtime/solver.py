@@ -17,13 +17,11 @@ A warm solve that fails is retried cold in the same step before falling back.
 
 from __future__ import annotations
 
-import json
 import math
 import os
-import re
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -33,61 +31,24 @@ import numpy as np
 from seadrone.firmware_bridge.vessel import MODEL_PARAMETER_NAMES, VesselProfile
 from seadrone.generated import GENERATED_DIR
 
+from .fast_solver import FastAnswer, FastSolver
+from .solver_types import INF, MANIFEST, Manifest, SolverLoadError, WarmStart, cdef_from_header
+
 LIBRARY_ENV = "SEADRONE_SOLVER_LIB"
 DEFAULT_LIBRARY = GENERATED_DIR / "build" / "libseadrone_mpc.so"
+FAST_LIBRARY_ENV = "SEADRONE_FAST_SOLVER_LIB"
+DEFAULT_FAST_LIBRARY = GENERATED_DIR / "build" / "libseadrone_sqp.so"
+BACKENDS = ("ipopt", "sqp", "rti")
+# How far the step's parameters may move from the ones an RTI linearisation was prepared
+# with before that linearisation is no longer trusted (m, m/s, rad mixed: a coarse guard).
+RTI_PARAMETER_DRIFT = 1.0
 HEADER = GENERATED_DIR / "seadrone_mpc.h"
-MANIFEST = GENERATED_DIR / "manifest.json"
-INF = 1e20  # Ipopt treats |bound| >= 1e19 as no bound
 INERT_OFFSET_M = 1.0e4  # where an unused obstacle slot is parked, relative to the boat
 
 STATUS_SOLVED = "solved"
 STATUS_FALLBACK_SHIFTED = "fallback_shifted"
 STATUS_FALLBACK_NEUTRAL = "fallback_neutral"
 RC_NAMES = {0: "solved", 1: "failed", 2: "limit", -1: "no_memory"}
-
-
-class SolverLoadError(RuntimeError):
-    """The solver library or its manifest is missing or does not match."""
-
-
-@dataclass(frozen=True)
-class Manifest:
-    """What ``make codegen`` promised about the generated solver."""
-
-    path: Path
-    data: dict[str, Any]
-
-    @classmethod
-    def load(cls, path: Path = MANIFEST) -> Manifest:
-        try:
-            return cls(path, json.loads(path.read_text()))
-        except FileNotFoundError:
-            raise SolverLoadError(f"{path}: manifest not found (run `make codegen`)") from None
-        except json.JSONDecodeError as e:
-            raise SolverLoadError(f"{path}: not valid JSON ({e})") from None
-
-    @property
-    def steps(self) -> int:
-        return int(self.data["horizon"]["steps"])
-
-    @property
-    def step_s(self) -> float:
-        return float(self.data["horizon"]["step_s"])
-
-    @property
-    def slots(self) -> int:
-        return int(self.data["obstacle_slots"])
-
-    def dim(self, name: str) -> int:
-        return int(self.data["dimensions"][name])
-
-    def block(self, section: str, name: str) -> slice:
-        start, size = self.data[section][name]
-        return slice(int(start), int(start) + int(size))
-
-    @property
-    def weights(self) -> dict[str, float]:
-        return {k: float(v) for k, v in self.data["weights"].items()}
 
 
 @dataclass(frozen=True)
@@ -117,6 +78,8 @@ class Plan:
     attempts: int
     reason: str = ""
     max_slack_m: float = 0.0
+    backend: str = "ipopt"  # which solver produced this plan
+    fallback_to_ipopt: bool = False  # the fast backend failed this step and Ipopt answered
 
     @property
     def thrust_port_n(self) -> float:
@@ -131,25 +94,6 @@ class Plan:
         return self.status == STATUS_SOLVED
 
 
-def _cdef_from_header(text: str) -> str:
-    """The generated header as cffi reads it: drop comments and non-integer directives."""
-    text = re.sub(r"/\*.*?\*/", "", text, flags=re.S)
-    keep = []
-    for line in text.splitlines():
-        if line.startswith("#") and not re.match(r"#define\s+\w+\s+\d+\s*$", line):
-            continue
-        keep.append(line)
-    return "\n".join(keep)
-
-
-@dataclass
-class _WarmStart:
-    w: np.ndarray
-    lam_w: np.ndarray
-    lam_g: np.ndarray
-    age_s: float = 0.0  # time since this solution was computed
-
-
 @dataclass
 class MpcSolver:
     """The generated solver with warm starting and safe fallbacks (one per process)."""
@@ -159,8 +103,12 @@ class MpcSolver:
     lib: Any
     ffi: Any
     weights: dict[str, float] = field(default_factory=dict)
-    _warm: _WarmStart | None = None
-    _last_good: _WarmStart | None = None
+    backend: str = "ipopt"
+    fast: FastSolver | None = None
+    last_prepare_ms: float = 0.0
+    _warm: WarmStart | None = None
+    _last_good: WarmStart | None = None
+    _prepared_p: np.ndarray | None = None
 
     @classmethod
     def load(
@@ -169,15 +117,20 @@ class MpcSolver:
         library: str | Path | None = None,
         manifest: str | Path | None = None,
         weights: dict[str, float] | None = None,
+        backend: str = "ipopt",
+        fast_library: str | Path | None = None,
     ) -> MpcSolver:
-        """Load the compiled library and check it against the manifest. Nothing is built."""
+        """Load the compiled library (and, for ``sqp``/``rti``, the fast one) and check them
+        against the manifest. Nothing is built."""
+        if backend not in BACKENDS:
+            raise ValueError(f"unknown solver backend {backend!r} (have: {', '.join(BACKENDS)})")
         man = Manifest.load(Path(manifest) if manifest else MANIFEST)
         lib_path = Path(library or os.environ.get(LIBRARY_ENV) or DEFAULT_LIBRARY)
         if not lib_path.exists():
             raise SolverLoadError(f"{lib_path}: solver library not found (run `make build`)")
         header = Path(man.path).with_name("seadrone_mpc.h")
         ffi = cffi.FFI()
-        ffi.cdef(_cdef_from_header(header.read_text()))
+        ffi.cdef(cdef_from_header(header.read_text()))
         try:
             lib = ffi.dlopen(str(lib_path))
         except OSError as e:
@@ -202,7 +155,13 @@ class MpcSolver:
             w[k] = float(v)
         if list(man.data["model_parameters"]) != list(MODEL_PARAMETER_NAMES):
             raise SolverLoadError(f"{man.path}: model parameter order differs from this runtime")
-        solver = cls(man, profile, lib, ffi, w)
+        fast = None
+        if backend != "ipopt":
+            fast_path = Path(
+                fast_library or os.environ.get(FAST_LIBRARY_ENV) or DEFAULT_FAST_LIBRARY
+            )
+            fast = FastSolver.load(man, fast_path)
+        solver = cls(man, profile, lib, ffi, w, backend, fast)
         solver._alloc()
         return solver
 
@@ -245,6 +204,9 @@ class MpcSolver:
         """Forget the warm start and the last plan (the next solve is cold)."""
         self._warm = None
         self._last_good = None
+        self._prepared_p = None
+        if self.fast is not None:
+            self.fast.forget()
 
     # ---- packing ------------------------------------------------------------------------
     def _pack(
@@ -287,16 +249,16 @@ class MpcSolver:
         S = w[m.block("variables", "slacks")].reshape(self.steps, self.slots)
         return X, U, S
 
-    def _cold_guess(self, state: np.ndarray) -> _WarmStart:
+    def _cold_guess(self, state: np.ndarray) -> WarmStart:
         m = self.manifest
         w = np.zeros(m.dim("n_w"))
         X = np.tile(state, (self.steps + 1, 1))
         X[:, 3:] = 0.0
         X[0] = state
         w[m.block("variables", "states")] = X.reshape(-1)
-        return _WarmStart(w, np.zeros(m.dim("n_w")), np.zeros(m.dim("n_g")))
+        return WarmStart(w, np.zeros(m.dim("n_w")), np.zeros(m.dim("n_g")))
 
-    def _shifted(self, ws: _WarmStart, elapsed_s: float, state: np.ndarray) -> _WarmStart:
+    def _shifted(self, ws: WarmStart, elapsed_s: float, state: np.ndarray | None) -> WarmStart:
         """The stored solution moved forward by ``elapsed_s`` (linear interpolation between
         nodes, the last node held), with its yaw unwrapped onto the measured yaw."""
         m = self.manifest
@@ -311,9 +273,10 @@ class MpcSolver:
         Xs = interp_rows(X, t_nodes, q)
         Us = interp_rows(U, t_nodes[:-1], q[:-1])
         Ss = interp_rows(S, t_nodes[1:], q[1:])
-        turns = np.round((Xs[0, 2] - state[2]) / (2 * np.pi))
-        Xs[:, 2] -= turns * 2 * np.pi
-        Xs[0] = state
+        if state is not None:
+            turns = np.round((Xs[0, 2] - state[2]) / (2 * np.pi))
+            Xs[:, 2] -= turns * 2 * np.pi
+            Xs[0] = state
         w = np.concatenate([Xs.reshape(-1), Us.reshape(-1), Ss.reshape(-1)])
         lam_w = ws.lam_w.copy()
         lam_g = ws.lam_g.copy()
@@ -329,10 +292,10 @@ class MpcSolver:
         sl = m.block("variables", "slacks")
         Lsl = lam_w[sl].reshape(n, self.slots)
         lam_w[sl] = interp_rows(Lsl, t_nodes[1:], q[1:]).reshape(-1)
-        return _WarmStart(w, lam_w, lam_g, ws.age_s + elapsed_s)
+        return WarmStart(w, lam_w, lam_g, ws.age_s + elapsed_s)
 
     # ---- solving ------------------------------------------------------------------------
-    def _call(self, warm: bool, p: np.ndarray, guess: _WarmStart) -> int:
+    def _call(self, warm: bool, p: np.ndarray, guess: WarmStart) -> int:
         f = self.ffi
 
         def ptr(a: np.ndarray) -> Any:
@@ -393,8 +356,12 @@ class MpcSolver:
             return self._fallback(elapsed_s, "invalid input: " + "; ".join(problems), t0, -1, 0)
 
         p = self._pack(x, ref, obstacles, u_prev, cur)
+        answer = self._fast_step(x, p, elapsed_s)
+        if answer is not None and answer.ok:
+            return self._accept_fast(t0, answer)
+        fast_failed = answer is not None
         attempts, rc = 0, -1
-        tries: list[tuple[bool, _WarmStart]] = []
+        tries: list[tuple[bool, WarmStart]] = []
         if self._warm is not None:
             tries.append((True, self._shifted(self._warm, elapsed_s, x)))
         tries.append((False, self._cold_guess(x)))
@@ -402,18 +369,100 @@ class MpcSolver:
             attempts += 1
             rc = self._call(warm, p, guess)
             if rc == 0 and np.all(np.isfinite(self._out_w)) and np.isfinite(self._out_f[0]):
-                return self._accept(t0, attempts, rc)
+                plan = self._accept(t0, attempts, rc)
+                if fast_failed:
+                    assert answer is not None
+                    plan = replace(plan, fallback_to_ipopt=True, reason=answer.reason)
+                return plan
         self._warm = None
         code = RC_NAMES.get(rc, str(rc))
-        return self._fallback(
-            elapsed_s, f"solver {code} after {attempts} attempt(s)", t0, rc, attempts
+        why = f"solver {code} after {attempts} attempt(s)"
+        if fast_failed:
+            assert answer is not None
+            why = f"{answer.reason}; ipopt: {why}"
+        return self._fallback(elapsed_s, why, t0, rc, attempts)
+
+    # ---- the fast backends ----------------------------------------------------------------
+    def _fast_step(self, x: np.ndarray, p: np.ndarray, elapsed_s: float) -> FastAnswer | None:
+        """Try this step on the fast backend; None when it has nothing to start from (the
+        first step, or after a failure: Ipopt then solves cold, which is its job)."""
+        if self.fast is None or self._warm is None:
+            return None
+        if self.backend == "sqp":
+            guess = self._shifted(self._warm, elapsed_s, x)
+            return self.fast.sqp(p, guess, self._lbw, self._ubw, self._lbg, self._ubg)
+        if not self.fast.prepared or self._prepared_p is None:
+            return None
+        drift = float(np.max(np.abs(p[self._drift_mask] - self._prepared_p[self._drift_mask])))
+        if drift > RTI_PARAMETER_DRIFT:
+            self.fast.forget()
+            return FastAnswer(False, p, p, p, 0, f"parameters moved {drift:.2f} since preparation")
+        return self.fast.feedback(x, self._lbw, self._ubw, self._lbg, self._ubg)
+
+    @property
+    def _drift_mask(self) -> np.ndarray:
+        m = self.manifest
+        mask = np.zeros(m.dim("n_p"), dtype=bool)
+        mask[m.block("parameters", "reference")] = True
+        mask[m.block("parameters", "obstacles")] = True
+        return mask
+
+    def _accept_fast(self, t0: float, answer: FastAnswer) -> Plan:
+        X, U, S = self._split(answer.w)
+        lo, hi = self.profile.thrust_limits_n
+        U = np.clip(U, lo, hi)
+        ws = WarmStart(answer.w.copy(), answer.lam_w.copy(), answer.lam_g.copy())
+        self._warm = ws
+        self._last_good = ws
+        return Plan(
+            thrust_n=U[0].copy(),
+            trajectory=X.copy(),
+            thrusts_n=U.copy(),
+            status=STATUS_SOLVED,
+            solver_code=0,
+            ipopt_status=-1,
+            iterations=answer.iterations,
+            solve_ms=(time.perf_counter() - t0) * 1e3,
+            attempts=1,
+            max_slack_m=float(S.max()) if S.size else 0.0,
+            backend=self.backend,
         )
+
+    def prepare_next(self, elapsed_s: float) -> None:
+        """RTI's preparation phase: linearise at the plan shifted ``elapsed_s`` ahead, with
+        the reference shifted and the obstacles moved by as much. Call it after the command
+        has been sent; it is a no-op for the other backends."""
+        if self.backend != "rti" or self.fast is None or self._warm is None:
+            return
+        t0 = time.perf_counter()
+        m = self.manifest
+        p = self._p.copy()
+        n, dt = self.steps, self.step_s
+        t_nodes = np.arange(n + 1) * dt
+        ref = p[m.block("parameters", "reference")].reshape(n + 1, 4).copy()
+        ref_yaw = np.unwrap(ref[:, 2])
+        q = t_nodes + elapsed_s
+        shifted = np.stack(
+            [np.interp(q, t_nodes, c) for c in (ref[:, 0], ref[:, 1], ref_yaw, ref[:, 3])], 1
+        )
+        p[m.block("parameters", "reference")] = shifted.reshape(-1)
+        obs = p[m.block("parameters", "obstacles")].reshape(self.slots, 5).copy()
+        obs[:, 0] += obs[:, 2] * elapsed_s
+        obs[:, 1] += obs[:, 3] * elapsed_s
+        p[m.block("parameters", "obstacles")] = obs.reshape(-1)
+        X, U, _ = self._split(self._warm.w)
+        p[m.block("parameters", "thrust_prev")] = U[0]
+        ws = self._shifted(self._warm, elapsed_s, None)
+        p[m.block("parameters", "x0")] = ws.w[:6]
+        self.fast.prepare(p, ws)
+        self._prepared_p = p
+        self.last_prepare_ms = (time.perf_counter() - t0) * 1e3
 
     def _accept(self, t0: float, attempts: int, rc: int) -> Plan:
         X, U, S = self._split(self._out_w)
         lo, hi = self.profile.thrust_limits_n
         U = np.clip(U, lo, hi)
-        ws = _WarmStart(self._out_w.copy(), self._out_lam_w.copy(), self._out_lam_g.copy())
+        ws = WarmStart(self._out_w.copy(), self._out_lam_w.copy(), self._out_lam_g.copy())
         self._warm = ws
         self._last_good = ws
         return Plan(

@@ -8,9 +8,14 @@ printed), 3 solver library missing or mismatched, 4 a needed extra is not instal
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 from collections.abc import Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from seadrone.firmware_bridge.telemetry import GeodeticOrigin
 
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT, EXIT_SOLVER, EXIT_MISSING_EXTRA = 0, 1, 2, 3, 4
 REPO = Path(__file__).resolve().parent.parent
@@ -46,7 +51,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     from seadrone.runtime.simulate import simulate
 
     sc = _load(args.scenario, args.vessel)
-    run = simulate(sc)
+    run = simulate(sc, backend=args.solver)
     if args.json:
         write_json_atomic(args.json, run.result)
     if args.csv:
@@ -85,6 +90,136 @@ def cmd_demo(args: argparse.Namespace) -> int:
     return EXIT_OK if ok else EXIT_FAILED
 
 
+def cmd_run(args: argparse.Namespace) -> int:
+    from seadrone.runtime.config import load_runtime_config
+    from seadrone.runtime.loop import run_runtime
+
+    config = load_runtime_config(args.config)
+    return run_runtime(config, sim_arm=args.sim_arm, summary_path=args.summary)
+
+
+def _origin(text: str) -> GeodeticOrigin:
+    from seadrone.firmware_bridge.settings import SettingsError
+    from seadrone.firmware_bridge.telemetry import GeodeticOrigin
+
+    try:
+        lat, lon = (float(v) for v in text.split(","))
+        return GeodeticOrigin(lat, lon)
+    except ValueError:
+        raise SettingsError("--origin", "", f"expected LAT,LON in degrees, got {text!r}") from None
+
+
+def cmd_sitl(args: argparse.Namespace) -> int:
+    from seadrone.firmware_bridge.codec import SigningKeyError, load_signing_key
+    from seadrone.firmware_bridge.pty_link import PtyPair, open_pty_pair
+    from seadrone.firmware_bridge.settings import SettingsError
+    from seadrone.firmware_bridge.stub import StubSettings
+    from seadrone.firmware_bridge.transport import (
+        FdTransport,
+        SerialTransport,
+        Transport,
+        UdpTransport,
+    )
+    from seadrone.runtime.hil import SerialLineEmulation, recommended_stub_settings, sitl_main
+
+    sc = _load(args.scenario, args.vessel)
+    origin = _origin(args.origin)
+    key = None
+    if args.signing_key:
+        try:
+            key = load_signing_key(args.signing_key)
+        except SigningKeyError as e:
+            raise SettingsError(args.signing_key, "", str(e)) from None
+    settings = (
+        StubSettings(signing_key=key)
+        if args.default_params
+        else recommended_stub_settings(signing_key=key)
+    )
+    pty: PtyPair | None = None
+    transport: Transport
+    if args.udp:
+        host, _, port = args.udp.rpartition(":")
+        if not host or not port.isdigit():
+            raise SettingsError("--udp", "", f"expected HOST:PORT, got {args.udp!r}")
+        transport = UdpTransport(host, int(port), listen=True)
+    elif args.serial:
+        transport = SerialTransport(args.serial, args.baud or 57600)
+    else:
+        pty = open_pty_pair(args.pty or None)
+        transport = FdTransport(pty.master_fd, f"pty:{pty.path}")
+        if args.baud:
+            transport = SerialLineEmulation(transport, args.baud)
+    try:
+        transport.open()
+    except OSError as e:
+        print(f"seadrone sitl: cannot open {transport.description}: {e}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    where = (
+        f"pty:{pty.path}"
+        if pty is not None
+        else f"udpin:{transport.host}:{transport.port}"
+        if isinstance(transport, UdpTransport)
+        else transport.description
+    )
+    try:
+        return sitl_main(
+            sc, transport, where, args.seed, not args.no_noise, origin, args.duration, settings
+        )
+    finally:
+        if pty is not None:
+            pty.close()
+
+
+def cmd_hil(args: argparse.Namespace) -> int:
+    from seadrone.runtime.hil import HilError, HilOptions, run_hil
+    from seadrone.runtime.metrics import write_json_atomic
+
+    sc = _load(args.scenario, args.vessel)
+    options = HilOptions(
+        baud=args.baud,
+        position_tolerance_m=args.position_tolerance,
+        heading_tolerance_deg=args.heading_tolerance,
+        seed=args.seed,
+        noise=not args.no_noise,
+        origin=_origin(args.origin),
+        vessel_spec=args.vessel,
+        log_dir=args.log_dir,
+        deadline_s=args.deadline,
+    )
+    try:
+        run = run_hil(sc, options)
+    except HilError as e:
+        print(f"seadrone hil: {e}", file=sys.stderr)
+        return EXIT_FAILED
+    r = run.result
+    if args.json:
+        write_json_atomic(args.json, r)
+    if args.plot:
+        from seadrone.runtime.plot import plot_run
+
+        plot_run(run.scenario, run.history, args.plot, title=f"HIL {args.baud} baud")
+    print(HIL_HEADER)
+    print(_hil_summary(r))
+    if run.runtime_exit_code != 0:
+        print("\n".join(run.runtime_log[-20:]), file=sys.stderr)
+        return EXIT_FAILED
+    return EXIT_OK if r["reached"] and r["collisions"] == 0 else EXIT_FAILED
+
+
+HIL_HEADER = (
+    SUMMARY_HEADER + f" {'baud':>6} {'lat_med':>7} {'lat_p99':>7} {'lat_max':>7} {'miss':>4}"
+)
+
+
+def _hil_summary(r: dict[str, Any]) -> str:
+    lat = r.get("latency_ms") or {"median": math.nan, "p99": math.nan, "max": math.nan}
+    misses = r.get("deadline_misses")
+    return (
+        _summary(r) + f" {r['baud']:>6} {lat['median']:>7.1f} {lat['p99']:>7.1f} "
+        f"{lat['max']:>7.1f} {'-' if misses is None else misses:>4}"
+    )
+
+
 def cmd_codegen(args: argparse.Namespace) -> int:
     from seadrone.design.codegen import main
 
@@ -107,6 +242,12 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--csv", help="write the per-step history here")
     s.add_argument("--plot", help="write a PNG figure here (needs matplotlib)")
     s.add_argument("--vessel", help="use this profile instead of the scenario's")
+    s.add_argument(
+        "--solver",
+        choices=("ipopt", "sqp", "rti"),
+        default="ipopt",
+        help="MPC backend (sqp and rti fall back to ipopt in the same step)",
+    )
     s.set_defaults(func=cmd_simulate)
 
     d = sub.add_parser("demo", help="run the thesis scenarios, print a table, write plots")
@@ -122,6 +263,70 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--scenario", default=str(THESIS_SCENARIOS / "stationary_obstacle_180kg.toml"))
     b.add_argument("--vessel", default=None)
     b.set_defaults(func=cmd_bench)
+
+    r = sub.add_parser("run", help="the runtime on the boat: MAVLink control loop (Pi)")
+    r.add_argument("--config", required=True, help="runtime config TOML (config/example-boat.toml)")
+    r.add_argument(
+        "--sim-arm",
+        action="store_true",
+        help="SIMULATION ONLY: switch the vehicle to MANUAL and arm it on every connection",
+    )
+    r.add_argument("--summary", help="write the run's timing summary JSON here at exit")
+    r.set_defaults(func=cmd_run)
+
+    st = sub.add_parser("sitl", help="serve a scenario from the SITL stub (simulated control unit)")
+    st.add_argument("scenario")
+    where = st.add_mutually_exclusive_group(required=True)
+    where.add_argument("--serial", metavar="PATH", help="a serial device (or a pty end)")
+    where.add_argument("--udp", metavar="HOST:PORT", help="listen on UDP HOST:PORT")
+    where.add_argument(
+        "--pty", metavar="LINK", nargs="?", const="", help="create a pty pair (link name optional)"
+    )
+    st.add_argument("--baud", type=int, help="serial speed (57600); with --pty: pace the line")
+    st.add_argument("--vessel", help="use this profile instead of the scenario's")
+    st.add_argument("--seed", type=int, default=0, help="sensor noise seed")
+    st.add_argument("--no-noise", action="store_true", help="perfect sensors")
+    st.add_argument("--origin", default="63.4389,10.3995", metavar="LAT,LON")
+    st.add_argument("--duration", type=float, default=0.0, help="seconds to run (0 = forever)")
+    st.add_argument("--signing-key", metavar="PATH", help="raw 32-byte MAVLink 2 signing key")
+    st.add_argument(
+        "--default-params",
+        action="store_true",
+        help="ArduPilot's defaults (RC_OVERRIDE_TIME 3 s, ...) instead of the recommended ones",
+    )
+    st.set_defaults(func=cmd_sitl)
+
+    h = sub.add_parser("hil", help="hardware-in-the-loop: `seadrone run` vs the stub over a pty")
+    h.add_argument("scenario")
+    h.add_argument("--json", help="write the result JSON here")
+    h.add_argument("--plot", help="write a PNG figure here (needs matplotlib)")
+    h.add_argument("--vessel", help="use this profile instead of the scenario's")
+    h.add_argument("--baud", type=int, default=115200, choices=[57600, 115200])
+    h.add_argument(
+        "--position-tolerance",
+        type=float,
+        default=0.5,
+        metavar="M",
+        help="goal position tolerance (default 0.5 m, not the scenario's)",
+    )
+    h.add_argument(
+        "--heading-tolerance",
+        type=float,
+        default=5.0,
+        metavar="DEG",
+        help="goal heading tolerance (default 5 deg, not the scenario's)",
+    )
+    h.add_argument("--seed", type=int, default=0, help="sensor noise seed")
+    h.add_argument("--no-noise", action="store_true", help="perfect sensors")
+    h.add_argument("--origin", default="63.4389,10.3995", metavar="LAT,LON")
+    h.add_argument("--log-dir", help="keep the runtime's config, JSON log, .tlog, summary here")
+    h.add_argument(
+        "--deadline",
+        type=float,
+        metavar="S",
+        help="the runtime's step deadline (default: its control period, 0.1 s)",
+    )
+    h.set_defaults(func=cmd_hil)
     return ap
 
 

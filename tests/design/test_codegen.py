@@ -8,7 +8,7 @@ from seadrone.design import codegen
 from seadrone.design.ocp import ParameterLayout, load_config
 from seadrone.generated import GENERATED_DIR
 
-FILES = ("seadrone_mpc.c", "seadrone_mpc.h", "manifest.json")
+FILES = ("seadrone_mpc.c", "seadrone_mpc.h", "seadrone_sqp.c", "seadrone_sqp.h", "manifest.json")
 
 
 def test_committed_generated_files_are_byte_identical_to_a_fresh_codegen(tmp_path):

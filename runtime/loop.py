@@ -1,0 +1,834 @@
+"""The Pi's control loop (``seadrone run --config CONFIG.toml``): telemetry → MPC → thrusters.
+
+::
+
+    every control period (10 Hz), released on a fixed monotonic grid t0 + k·P:
+        state   = telemetry.state(now)                 # GLOBAL_POSITION_INT + ATTITUDE → ENU
+        vessels = traffic.vessels(now, state)          # AIS_VESSEL → Tracker → Vessel
+        plan    = controller.step(state, t, vessels)   # guidance + planner + generated MPC
+        commander.send_thrust(plan.thrust_n)           # guard() → RC_CHANNELS_OVERRIDE
+
+Anything that is not a fresh, armed, MANUAL, solved step sends neutral thrust instead, with
+the reason logged once when it changes (``NeutralReason``): stale telemetry (older than
+``[safety] max_telemetry_age_s``), ``fallback_neutral`` from the solver, disarmed, wrong mode,
+link lost, shutdown. A ``fallback_shifted`` plan is still sent (it is the last good plan,
+shifted in time) and logged as a solver fallback.
+
+Timing. Step k is released at ``t0 + k·P`` and must have put its override on the wire by
+``t0 + (k+1)·P``; a step that ends later is a *deadline miss*, and the loop then skips to the
+next grid point in the future (it never bursts to catch up, and never drifts: the grid is
+fixed on ``time.monotonic()``). *Latency* is the time from the arrival of the
+``GLOBAL_POSITION_INT`` the step used (the link thread's receive stamp) to the write of the
+override it produced.
+
+Threads: the link's I/O thread (decode, heartbeats, listeners), a :class:`VehicleSession`
+thread (message rates, parameter check and, with ``--sim-arm`` only, arming and MANUAL
+after each (re)connection: these wait for COMMAND_ACKs and must not stall the loop), and the
+loop in the main thread, where SIGINT/SIGTERM set the stop event.
+
+Logging: JSON lines through :mod:`logging` (:class:`JsonLinesFormatter`). One ``step`` record
+per period at DEBUG, events at INFO/WARNING (``start``, ``link``, ``vehicle``,
+``vehicle_setup``, ``sim_arm``, ``engaged``, ``neutral``, ``resumed``, ``solver``,
+``deadline_miss``, ``goal``, ``shutdown``, ``summary``). The MAVLink ``.tlog`` is the link's
+(``[link] tlog_path``).
+"""
+
+from __future__ import annotations
+
+import enum
+import importlib
+import json
+import logging
+import math
+import signal
+import sys
+import threading
+import time
+from collections import Counter, deque
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from datetime import UTC, datetime
+from pathlib import Path
+from types import FrameType, ModuleType
+from typing import Any
+
+import numpy as np
+
+from seadrone.firmware_bridge.actuators import (
+    RECOMMENDED_ARDUPILOT_PARAMS,
+    GuardedPwm,
+    NeutralReason,
+    ThrustCommander,
+)
+from seadrone.firmware_bridge.link import (
+    CommandRefused,
+    Link,
+    LinkDownError,
+    LinkError,
+    VehicleStatus,
+)
+from seadrone.firmware_bridge.telemetry import (
+    DEFAULT_MESSAGE_RATES_HZ,
+    StaleTelemetry,
+    Telemetry,
+    TelemetrySettings,
+    VesselState,
+    ground_velocity_from_body,
+)
+
+from .config import RuntimeConfig
+from .controller import Controller, Vessel
+from .metrics import percentiles_ms, within_goal
+from .scenario import Scenario
+from .solver import STATUS_FALLBACK_NEUTRAL, STATUS_SOLVED, MpcSolver, Plan
+from .state_filter import PositionFilter
+from .tracks import EnuObservation, Tracker, TrackerConfig
+
+log = logging.getLogger(__name__)
+
+EXIT_OK = 0
+_GPI = "GLOBAL_POSITION_INT"
+#: Percentiles are over the most recent steps (10 Hz × 200 000 ≈ 5.5 h); counts are totals.
+_SAMPLES_KEPT = 200_000
+#: A gap in control longer than this restarts the solver cold: its warm start no longer fits.
+_REENGAGE_RESET_S = 1.0
+#: After the last neutral on shutdown, let the vehicle apply it before the channels go back.
+_RELEASE_DELAY_S = 0.1
+
+
+# --- structured log ---------------------------------------------------------------------
+
+
+def _jsonable(value: Any) -> Any:
+    """JSON-safe copy: NaN/inf become null (a log line must stay valid JSON)."""
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, np.floating | np.integer):
+        return _jsonable(value.item())
+    if isinstance(value, np.ndarray):
+        return [_jsonable(v) for v in value.tolist()]
+    if isinstance(value, dict):
+        return {str(k): _jsonable(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_jsonable(v) for v in value]
+    if isinstance(value, enum.Enum):
+        return value.name.lower()
+    return value
+
+
+class JsonLinesFormatter(logging.Formatter):
+    """One JSON object per record: time, level, logger, event, msg, and the event's fields.
+
+    Records from other modules (the bridge's plain messages) get ``"event": "log"``.
+    """
+
+    def format(self, record: logging.LogRecord) -> str:
+        out: dict[str, Any] = {
+            "time": datetime.fromtimestamp(record.created, UTC).isoformat(timespec="milliseconds"),
+            "level": record.levelname.lower(),
+            "logger": record.name,
+            "event": getattr(record, "event", "log"),
+            "msg": record.getMessage(),
+        }
+        fields = getattr(record, "fields", None)
+        if isinstance(fields, dict):
+            out.update(_jsonable(fields))
+        if record.exc_info:
+            out["exception"] = self.formatException(record.exc_info)
+        return json.dumps(out, separators=(",", ":"))
+
+
+def emit(level: int, event: str, msg: str = "", **fields: Any) -> None:
+    """Log one structured event (``fields`` become top-level keys of the JSON line)."""
+    if log.isEnabledFor(level):
+        log.log(level, msg or event, extra={"event": event, "fields": fields})
+
+
+@contextmanager
+def structured_logging(
+    path: str | None, file_level: str, stderr_level: str
+) -> Iterator[list[logging.Handler]]:
+    """Install JSON-lines handlers on the root logger for the duration of a run."""
+    root = logging.getLogger()
+    formatter = JsonLinesFormatter()
+    handlers: list[logging.Handler] = []
+    stderr = logging.StreamHandler(sys.stderr)
+    stderr.setLevel(stderr_level.upper())
+    handlers.append(stderr)
+    if path:
+        f = logging.FileHandler(path, encoding="utf-8")
+        f.setLevel(file_level.upper())
+        handlers.append(f)
+    for h in handlers:
+        h.setFormatter(formatter)
+        root.addHandler(h)
+    old_level = root.level
+    root.setLevel(min(h.level for h in handlers))
+    try:
+        yield handlers
+    finally:
+        for h in handlers:
+            root.removeHandler(h)
+            h.close()
+        root.setLevel(old_level)
+
+
+# --- systemd ------------------------------------------------------------------------------
+
+
+class ServiceNotifier:
+    """The one place that talks to systemd: ``seadrone.runtime.sdnotify`` when it exists
+    (``notify(ready=, watchdog=, status=, stopping=)``, a no-op without ``$NOTIFY_SOCKET``),
+    nothing otherwise. A failure here is logged and never stops the loop. The watchdog is fed
+    only from the loop, after a completed step, at most every ``watchdog_period_s``."""
+
+    def __init__(self, watchdog_period_s: float = 0.5) -> None:
+        self._module: ModuleType | None
+        try:
+            self._module = importlib.import_module("seadrone.runtime.sdnotify")
+        except ImportError:
+            self._module = None
+        self._watchdog_period_s = watchdog_period_s
+        self._last_watchdog_s = -math.inf
+        self._last_status = ""
+
+    @property
+    def available(self) -> bool:
+        return self._module is not None
+
+    def _notify(self, **fields: Any) -> None:
+        notify: Callable[..., Any] | None = getattr(self._module, "notify", None)
+        if notify is None:
+            return
+        try:
+            notify(**fields)
+        except Exception:
+            log.debug("sdnotify %s failed", fields, exc_info=True)
+
+    def ready(self, status: str) -> None:
+        self._last_status = status
+        self._notify(ready=True, status=status)
+
+    def status(self, text: str) -> None:
+        if text != self._last_status:
+            self._last_status = text
+            self._notify(status=text)
+
+    def watchdog(self, now_s: float) -> None:
+        if now_s - self._last_watchdog_s >= self._watchdog_period_s:
+            self._last_watchdog_s = now_s
+            self._notify(watchdog=True)
+
+    def stopping(self, reason: str) -> None:
+        self._notify(stopping=True, status=f"stopping: {reason}")
+
+
+# --- vehicle session: set-up after each (re)connection -------------------------------------
+
+
+class VehicleSession:
+    """Runs the blocking exchanges with the vehicle in its own thread.
+
+    Each time the vehicle's heartbeat (re)appears: request the runtime's message rates,
+    set (``apply_recommended_params``) or check the override timeout, and with ``sim_arm``
+    switch to the configured mode and arm. ``ready`` is cleared when the vehicle is lost.
+    Without ``sim_arm`` the vehicle's mode and arming are never touched.
+    """
+
+    def __init__(self, link: Link, config: RuntimeConfig, sim_arm: bool) -> None:
+        self.link = link
+        self.config = config
+        self.sim_arm = sim_arm
+        self.ready = threading.Event()
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self.setups = 0
+
+    def start(self) -> VehicleSession:
+        self._thread = threading.Thread(target=self._run, name="vehicle-session", daemon=True)
+        self._thread.start()
+        return self
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=5.0)
+            self._thread = None
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            if not self.link.vehicle().alive:
+                self.ready.clear()
+                self._stop.wait(0.05)
+                continue
+            if self.ready.is_set():
+                self._stop.wait(0.1)
+                continue
+            try:
+                self._setup()
+            except LinkError as e:
+                emit(logging.WARNING, "vehicle_setup", f"vehicle set-up failed: {e}", ok=False)
+                self._stop.wait(1.0)
+                continue
+            self.setups += 1
+            self.ready.set()
+
+    def _setup(self) -> None:
+        refused = []
+        for message_id, rate_hz in DEFAULT_MESSAGE_RATES_HZ.items():
+            try:
+                self.link.set_message_interval(message_id, rate_hz)
+            except CommandRefused:
+                refused.append(message_id)  # telemetry staleness will say if it mattered
+        params: dict[str, float] = {}
+        if self.config.vehicle.apply_recommended_params:
+            params = self.link.configure(RECOMMENDED_ARDUPILOT_PARAMS)
+        else:
+            params["RC_OVERRIDE_TIME"] = self.link.param_get("RC_OVERRIDE_TIME")
+        override_time_s = params["RC_OVERRIDE_TIME"]
+        emit(
+            logging.INFO,
+            "vehicle_setup",
+            "vehicle set up",
+            ok=True,
+            rates_refused=refused,
+            params=params,
+        )
+        if not 0.0 < override_time_s <= 1.0:
+            # Not fatal (the vehicle's owner decides), but the failsafe after a runtime crash
+            # is this timeout: say so loudly.
+            emit(
+                logging.WARNING,
+                "vehicle_setup",
+                f"RC_OVERRIDE_TIME is {override_time_s:g} s; 0.5 s is recommended",
+                rc_override_time_s=override_time_s,
+            )
+        if self.sim_arm:
+            status = self.link.vehicle()
+            wanted = self.config.vehicle.custom_mode
+            if status.custom_mode != wanted:
+                self.link.set_mode(wanted)
+            if not status.armed:
+                self.link.arm()
+            emit(logging.INFO, "sim_arm", "simulation: mode set and armed", mode=wanted)
+
+
+# --- obstacles -------------------------------------------------------------------------
+
+
+class Traffic:
+    """AIS contacts (``Telemetry.traffic``) → :class:`Tracker` → controller :class:`Vessel`s."""
+
+    def __init__(self, telemetry: Telemetry, max_age_s: float) -> None:
+        self.telemetry = telemetry
+        self.max_age_s = max_age_s
+        self.tracker = Tracker(TrackerConfig(max_age_s=max_age_s))
+        self._ingested_s: dict[int, float] = {}
+
+    def vessels(self, now_s: float, own_xy: tuple[float, float], slots: int) -> list[Vessel]:
+        for c in self.telemetry.traffic(now_s, self.max_age_s):
+            if self._ingested_s.get(c.mmsi, -math.inf) >= c.received_s:
+                continue  # the same report again: fold each one in once
+            self._ingested_s[c.mmsi] = c.received_s
+            vx, vy = c.speed_m_s * math.cos(c.yaw_rad), c.speed_m_s * math.sin(c.yaw_rad)
+            self.tracker.ingest(
+                EnuObservation(c.mmsi, c.received_s, c.x_m, c.y_m, vx, vy, c.radius_m, "ais")
+            )
+        for gone in self.tracker.expire(now_s):
+            self._ingested_s.pop(int(gone), None)
+        tracks = self.tracker.tracks(now_s, own_xy, order="distance")[:slots]
+        return [Vessel(t.x_m, t.y_m, t.vx_m_s, t.vy_m_s, t.radius_m) for t in tracks]
+
+
+# --- the loop ----------------------------------------------------------------------------
+
+
+@dataclass
+class LoopStats:
+    steps: int = 0
+    engaged_steps: int = 0
+    deadline_misses: int = 0
+    overruns: int = 0
+    skipped_periods: int = 0
+    solver_fallbacks: int = 0
+    step_errors: int = 0
+    link_down_steps: int = 0
+    neutral_steps: Counter[str] = field(default_factory=Counter)
+    latency_ms: deque[float] = field(default_factory=lambda: deque(maxlen=_SAMPLES_KEPT))
+    solve_ms: deque[float] = field(default_factory=lambda: deque(maxlen=_SAMPLES_KEPT))
+    release_late_ms: deque[float] = field(default_factory=lambda: deque(maxlen=_SAMPLES_KEPT))
+    step_ms: deque[float] = field(default_factory=lambda: deque(maxlen=_SAMPLES_KEPT))
+
+
+class ControlLoop:
+    """The fixed-rate loop. ``run(stop)`` until the event is set; ``shutdown(reason)`` after.
+
+    The route is built when control first engages (fresh state, vehicle armed and in the
+    configured mode), from where the boat is then.
+    """
+
+    def __init__(
+        self,
+        config: RuntimeConfig,
+        solver: MpcSolver,
+        link: Link,
+        telemetry: Telemetry,
+        session: VehicleSession,
+        notifier: ServiceNotifier | None = None,
+    ) -> None:
+        self.config = config
+        self.solver = solver
+        self.link = link
+        self.telemetry = telemetry
+        self.session = session
+        self.notifier = notifier or ServiceNotifier()
+        self.commander = ThrustCommander(
+            link,
+            config.vehicle.profile,
+            config.link.vehicle_system,
+            config.link.vehicle_component,
+        )
+        self.traffic = Traffic(telemetry, config.safety.ais_max_age_s)
+        self.position_filter = PositionFilter(config.filter)
+        self.period_s = config.controller.control_period_s
+        self.stats = LoopStats()
+        self.controller: Controller | None = None
+        self.scenario: Scenario | None = None
+        self._t0_s = 0.0
+        self._last_engaged_s = -math.inf
+        self._neutral: NeutralReason | None = None
+        self._neutral_detail = ""
+        self._solver_status = STATUS_SOLVED
+        self._link_up: bool | None = None
+        self._vehicle_alive: bool | None = None
+        self._at_goal = False
+        self._step_fix_s: float | None = None
+        self._fix_waits_s: deque[float] = deque(maxlen=5)
+
+    # --- schedule ----------------------------------------------------------------------
+
+    def run(self, stop: threading.Event) -> LoopStats:
+        period = self.period_s
+        deadline_s = self.config.loop.deadline_s or period
+        self._t0_s = time.monotonic()
+        grid_s = self._t0_s  # release k is at grid_s + k * period
+        k = 0
+        self.notifier.ready(f"running at {1.0 / period:g} Hz")
+        while not stop.is_set():
+            release_s = grid_s + k * period
+            wait_s = release_s - time.monotonic()
+            if wait_s > 0.0 and stop.wait(wait_s):
+                break
+            start_s = time.monotonic()
+            self._step_fix_s = None
+            self._step(start_s, start_s - release_s)
+            end_s = time.monotonic()
+            self.stats.step_ms.append((end_s - start_s) * 1e3)
+            self.notifier.watchdog(end_s)
+            if end_s > release_s + deadline_s:
+                self.stats.deadline_misses += 1
+                emit(
+                    logging.WARNING,
+                    "deadline_miss",
+                    "control step missed its deadline",
+                    step=k,
+                    late_ms=round((end_s - release_s - deadline_s) * 1e3, 3),
+                    deadline_ms=round(deadline_s * 1e3, 3),
+                )
+            if end_s > release_s + period:
+                # Overran its period: rejoin the grid at the next future point (no burst of
+                # catch-up steps, no drift).
+                next_k = int(math.floor((end_s - grid_s) / period)) + 1
+                self.stats.overruns += 1
+                self.stats.skipped_periods += next_k - k - 1
+                k = next_k
+            else:
+                k += 1
+            grid_s += self._phase_correction_s(release_s)
+        return self.stats
+
+    def _phase_correction_s(self, release_s: float) -> float:
+        """How far to move the grid so that releases fall just after a position fix arrives.
+
+        The period never changes; the phase is slewed by at most ``phase_slew_ms`` per step
+        towards ``fix + phase_offset_ms`` (the shorter way round), using the median of the
+        last few fix-to-release delays so that one late frame does not move it. Without this
+        a fix waits a random fraction of a period (up to 100 ms) before it is used.
+        """
+        cfg = self.config.loop
+        if not cfg.align_to_telemetry or self._step_fix_s is None:
+            return 0.0
+        period = self.period_s
+        waited_s = release_s - self._step_fix_s
+        if not 0.0 <= waited_s < 2.0 * period:
+            return 0.0  # an old fix (telemetry gap): nothing to align to
+        self._fix_waits_s.append(waited_s)
+        if len(self._fix_waits_s) < self._fix_waits_s.maxlen:  # type: ignore[operator]
+            return 0.0
+        waited = float(np.median(self._fix_waits_s))
+        error_s = math.remainder(cfg.phase_offset_ms * 1e-3 - waited, period)
+        if abs(error_s) <= cfg.phase_deadband_ms * 1e-3:
+            return 0.0
+        slew_s = cfg.phase_slew_ms * 1e-3
+        self._fix_waits_s.clear()  # measure afresh after each move
+        return max(-slew_s, min(slew_s, error_s))
+
+    # --- one step -----------------------------------------------------------------------
+
+    def _step(self, now_s: float, late_s: float) -> None:
+        self.stats.steps += 1
+        self.stats.release_late_ms.append(late_s * 1e3)
+        record: dict[str, Any] = {"step": self.stats.steps, "t_s": round(now_s - self._t0_s, 3)}
+        record["late_ms"] = round(late_s * 1e3, 3)
+        try:
+            self._watch_link(now_s)
+            self._control(now_s, record)
+        except LinkDownError:
+            # The transport is gone (device unplugged, pty closed): nothing can be sent; the
+            # link reopens it by itself and the vehicle's override timeout stops the boat.
+            self.stats.link_down_steps += 1
+            record["link_down"] = True
+        except Exception as e:  # never let one bad step end the loop with thrust applied
+            self.stats.step_errors += 1
+            log.exception("control step failed", extra={"event": "step_error", "fields": {}})
+            self._send_neutral(NeutralReason.SOLVER_FAILURE, f"step error: {e}", record)
+        emit(logging.DEBUG, "step", **record)
+
+    def _watch_link(self, now_s: float) -> None:
+        up = self.link.connected
+        if up != self._link_up:
+            s = self.link.stats()
+            if self._link_up is not None or not up:
+                emit(
+                    logging.INFO if up else logging.WARNING,
+                    "link",
+                    "link up" if up else "link down",
+                    up=up,
+                    transport_opens=s.transport_opens,
+                    transport_losses=s.transport_losses,
+                    detail=s.last_error,
+                )
+            self._link_up = up
+        alive = self.link.vehicle(now_s).alive
+        if alive != self._vehicle_alive:
+            if self._vehicle_alive is not None or alive:
+                emit(
+                    logging.INFO if alive else logging.WARNING,
+                    "vehicle",
+                    "vehicle found" if alive else "vehicle lost",
+                    alive=alive,
+                    vehicle_losses=self.link.stats().vehicle_losses,
+                )
+            self._vehicle_alive = alive
+
+    def _gate(self, vehicle: VehicleStatus) -> tuple[NeutralReason, str] | None:
+        if not self.link.connected:
+            raise LinkDownError("transport closed")
+        if not vehicle.alive:
+            return NeutralReason.LINK_LOST, f"no heartbeat for {vehicle.heartbeat_age_s:.1f} s"
+        if not self.session.ready.is_set():
+            return NeutralReason.LINK_LOST, "vehicle set-up in progress"
+        if not vehicle.armed:
+            return NeutralReason.DISARMED, "vehicle disarmed"
+        if vehicle.custom_mode != self.config.vehicle.custom_mode:
+            return (
+                NeutralReason.WRONG_MODE,
+                f"mode {vehicle.custom_mode}, need {self.config.vehicle.mode_name}",
+            )
+        return None
+
+    def _control(self, now_s: float, record: dict[str, Any]) -> None:
+        vehicle = self.link.vehicle(now_s)
+        gate = self._gate(vehicle)
+        if gate is not None:
+            self._send_neutral(*gate, record)
+            return
+        try:
+            state = self.telemetry.state(now_s)
+        except StaleTelemetry as e:
+            self._send_neutral(NeutralReason.STALE_TELEMETRY, str(e), record)
+            return
+        controller = self._engage(state, now_s)
+        x = state.as_array()
+        raw_xy = (float(x[0]), float(x[1]))
+        fix_s = self._position_received_s(state, now_s)
+        self._step_fix_s = fix_s
+        x[0], x[1] = self.position_filter.update(
+            x[0], x[1], ground_velocity_from_body(x[3], x[4], x[2]), fix_s, now_s
+        )
+        vessels = self.traffic.vessels(now_s, (state.x_m, state.y_m), self.solver.slots)
+        plan = controller.step(x, now_s - self._t0_s, vessels)
+        self._note_solver(plan)
+        self.stats.solve_ms.append(plan.solve_ms)
+        record.update(
+            state=[round(float(v), 4) for v in x],
+            fix_xy=[round(v, 3) for v in raw_xy],
+            status=plan.status,
+            iterations=plan.iterations,
+            solve_ms=round(plan.solve_ms, 3),
+            vessels=len(vessels),
+        )
+        if plan.status == STATUS_FALLBACK_NEUTRAL:
+            pwm = self._send_neutral(NeutralReason.SOLVER_FAILURE, plan.reason, record)
+        else:
+            pwm = self.commander.send_thrust(
+                float(plan.thrust_n[0]), float(plan.thrust_n[1]), gate=vehicle
+            )
+            self._note_neutral(pwm.reason, pwm.detail)
+            record["thrust_n"] = [round(float(v), 2) for v in plan.thrust_n]
+        sent_s = time.monotonic()
+        self.stats.engaged_steps += 1
+        latency_ms = (sent_s - fix_s) * 1e3
+        self.stats.latency_ms.append(latency_ms)
+        record.update(pwm_us=[pwm.port_us, pwm.starboard_us], latency_ms=round(latency_ms, 3))
+        self._note_goal(controller, x)
+
+    def _position_received_s(self, state: VesselState, now_s: float) -> float:
+        age_s = self.telemetry.age_s(_GPI, now_s)
+        return now_s - age_s if math.isfinite(age_s) else state.received_s
+
+    def _engage(self, state: VesselState, now_s: float) -> Controller:
+        if self.controller is None:
+            origin = self.telemetry.origin
+            assert origin is not None  # a fresh state implies an origin
+            start = tuple(float(v) for v in state.as_array())
+            self.scenario = self.config.mission_scenario(start, origin)  # type: ignore[arg-type]
+            self.solver.reset()
+            self.controller = Controller.for_scenario(
+                self.scenario, self.solver, self.config.controller
+            )
+            emit(
+                logging.INFO,
+                "engaged",
+                "control engaged: route built from the current position",
+                start=[round(v, 3) for v in start],
+                route=[[w.x_m, w.y_m] for w in self.scenario.waypoints],
+                origin=[origin.latitude_deg, origin.longitude_deg],
+            )
+        elif now_s - self._last_engaged_s > _REENGAGE_RESET_S:
+            # Back after a pause: keep the route's progress, restart the solver cold (its
+            # warm start and the previous thrust describe a boat that has since drifted).
+            c = self.controller
+            self.solver.reset()
+            self.controller = Controller(
+                c.solver, c.guidance, c.profile, c.config, c.min_separation_m
+            )
+            emit(
+                logging.INFO, "engaged", "control re-engaged", paused_s=now_s - self._last_engaged_s
+            )
+        self._last_engaged_s = now_s
+        return self.controller
+
+    # --- bookkeeping --------------------------------------------------------------------
+
+    def _send_neutral(
+        self, reason: NeutralReason, detail: str, record: dict[str, Any]
+    ) -> GuardedPwm:
+        pwm = self.commander.send_neutral(reason)
+        self._note_neutral(reason, detail)
+        record.update(neutral=reason, detail=detail, pwm_us=[pwm.port_us, pwm.starboard_us])
+        return pwm
+
+    def _note_neutral(self, reason: NeutralReason | None, detail: str) -> None:
+        if reason is not None:
+            self.stats.neutral_steps[reason.name.lower()] += 1
+        if reason == self._neutral:
+            return
+        if reason is None:
+            emit(logging.INFO, "resumed", "thrust commands resumed", after=self._neutral)
+            self.notifier.status("controlling")
+        else:
+            emit(
+                logging.WARNING,
+                "neutral",
+                f"neutral thrust: {reason.value}",
+                reason=reason,
+                detail=detail,
+            )
+            self.notifier.status(f"neutral: {reason.value}")
+        self._neutral = reason
+        self._neutral_detail = detail
+
+    def _note_solver(self, plan: Plan) -> None:
+        if not plan.ok:
+            self.stats.solver_fallbacks += 1
+        if plan.status != self._solver_status:
+            emit(
+                logging.INFO if plan.ok else logging.WARNING,
+                "solver",
+                f"solver {plan.status}",
+                status=plan.status,
+                reason=plan.reason,
+                solve_ms=round(plan.solve_ms, 3),
+            )
+            self._solver_status = plan.status
+
+    def _note_goal(self, controller: Controller, x: np.ndarray) -> None:
+        assert self.scenario is not None
+        at_goal = within_goal(self.scenario, x) and controller.at_rest(x)
+        if at_goal != self._at_goal:
+            emit(
+                logging.INFO,
+                "goal",
+                "goal reached (as measured)" if at_goal else "left the goal",
+                reached=at_goal,
+                state=[round(float(v), 3) for v in x],
+            )
+            self._at_goal = at_goal
+
+    # --- shutdown --------------------------------------------------------------------------
+
+    def shutdown(self, reason: str) -> None:
+        """Neutral thrust, then hand channels 1 and 3 back to the radio; both logged."""
+        self.notifier.stopping(reason)
+        sent_neutral = released = False
+        try:
+            self.commander.send_neutral(NeutralReason.SHUTDOWN)
+            sent_neutral = True
+            time.sleep(_RELEASE_DELAY_S)
+            self.commander.release()
+            released = True
+        except LinkDownError as e:
+            emit(
+                logging.WARNING,
+                "shutdown",
+                f"link down at shutdown ({e}): the vehicle's RC_OVERRIDE_TIME stops the boat",
+            )
+        emit(
+            logging.INFO,
+            "shutdown",
+            f"shutdown: {reason}",
+            reason=reason,
+            neutral_sent=sent_neutral,
+            released=released,
+        )
+
+    def summary(self, exit_reason: str) -> dict[str, Any]:
+        s = self.stats
+        ls = self.link.stats()
+        return {
+            "config": self.config.name,
+            "exit_reason": exit_reason,
+            "steps": s.steps,
+            "engaged_steps": s.engaged_steps,
+            "deadline_misses": s.deadline_misses,
+            "deadline_s": self.config.loop.deadline_s or self.period_s,
+            "overruns": s.overruns,
+            "skipped_periods": s.skipped_periods,
+            "period_s": self.period_s,
+            "latency_ms": percentiles_ms(list(s.latency_ms)),
+            "solve_ms": percentiles_ms(list(s.solve_ms)),
+            "step_ms": percentiles_ms(list(s.step_ms)),
+            "release_late_ms": percentiles_ms(list(s.release_late_ms)),
+            "solver_failures": s.solver_fallbacks,
+            "step_errors": s.step_errors,
+            "neutral_steps": dict(s.neutral_steps),
+            "link_down_steps": s.link_down_steps,
+            "vehicle_setups": self.session.setups,
+            "link": {
+                "transport_opens": ls.transport_opens,
+                "transport_losses": ls.transport_losses,
+                "vehicle_losses": ls.vehicle_losses,
+                "frames_received": ls.frames_received,
+                "frames_sent": ls.frames_sent,
+                "bad_frames": ls.bad_frames,
+                "dropped_writes": ls.dropped_writes,
+            },
+        }
+
+
+# --- the process -------------------------------------------------------------------------
+
+
+@dataclass
+class _StopRequest:
+    event: threading.Event = field(default_factory=threading.Event)
+    reason: str = ""
+
+    def handler(self, signum: int, _frame: FrameType | None) -> None:
+        # Runs in the main thread between bytecodes: only record and wake the loop.
+        if not self.reason:
+            self.reason = signal.Signals(signum).name
+        self.event.set()
+
+
+def run_runtime(
+    config: RuntimeConfig,
+    sim_arm: bool = False,
+    summary_path: str | Path | None = None,
+    stop: threading.Event | None = None,
+) -> int:
+    """``seadrone run``: load the solver, open the link, run the loop until SIGINT/SIGTERM
+    (or ``stop``), then neutral, release, close. Returns the exit code (0 after a clean stop).
+
+    Raises ``SolverLoadError`` (the CLI's exit 3) before anything is sent.
+    """
+    from .metrics import write_json_atomic
+
+    request = _StopRequest(stop or threading.Event())
+    with structured_logging(config.log.path, config.log.file_level, config.log.stderr_level):
+        solver = MpcSolver.load(config.vehicle.profile, weights=config.controller.weights or None)
+        previous: dict[signal.Signals, Any] = {}
+        if threading.current_thread() is threading.main_thread():
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                previous[sig] = signal.signal(sig, request.handler)
+        link = Link(config.link)
+        s = config.safety
+        telemetry = Telemetry(
+            TelemetrySettings(
+                origin=config.origin,
+                max_position_age_s=s.max_telemetry_age_s,
+                max_attitude_age_s=s.max_telemetry_age_s,
+                max_local_age_s=s.max_telemetry_age_s,
+            )
+        )
+        link.add_listener(telemetry.update)
+        session = VehicleSession(link, config, sim_arm)
+        loop = ControlLoop(config, solver, link, telemetry, session)
+        emit(
+            logging.INFO,
+            "start",
+            "runtime started",
+            config=config.source,
+            endpoint=config.link.endpoint,
+            baud=config.link.baud,
+            profile=config.vehicle.profile.name,
+            sim_arm=sim_arm,
+            period_s=loop.period_s,
+            tlog=config.link.tlog_path,
+            sdnotify=loop.notifier.available,
+        )
+        try:
+            link.open()
+            session.start()
+            try:
+                loop.run(request.event)
+            except BaseException as e:
+                loop.shutdown(f"error: {e!r}")
+                raise
+            reason = request.reason or "stop requested"
+            loop.shutdown(reason)
+        finally:
+            session.stop()
+            link.close()
+            for sig, old in previous.items():
+                signal.signal(sig, old)
+        summary = loop.summary(reason)
+        emit(logging.INFO, "summary", "run summary", **summary)
+        if summary_path:
+            write_json_atomic(summary_path, _jsonable(summary))
+    return EXIT_OK
+
+
+__all__ = [
+    "ControlLoop",
+    "JsonLinesFormatter",
+    "LoopStats",
+    "ServiceNotifier",
+    "Traffic",
+    "VehicleSession",
+    "emit",
+    "run_runtime",
+    "structured_logging",
+]
