@@ -10,18 +10,30 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
+import os
 import platform
 import time
+from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import casadi as ca
 import numpy as np
 
-from seadrone.runtime.metrics import write_json_atomic
-from seadrone.runtime.simulate import controller_config, vessels_at
+from seadrone.firmware_bridge.plant import Plant
+from seadrone.runtime.controller import Controller
+from seadrone.runtime.metrics import within_goal, write_json_atomic
+from seadrone.runtime.scenario import Scenario, load_scenario, with_vessel
+from seadrone.runtime.simulate import controller_config, simulate, vessels_at
+from seadrone.runtime.solver import BACKENDS, MpcSolver
 
 from .codegen import build_solver
 from .ocp import load_config
+
+REPO = Path(__file__).resolve().parent.parent
+THESIS = REPO / "scenarios" / "thesis"
+COLREG = REPO / "scenarios" / "colreg"
 
 
 def _stats(ms: list[float], iters: list[int]) -> dict[str, float]:
@@ -35,75 +47,153 @@ def _stats(ms: list[float], iters: list[int]) -> dict[str, float]:
     }
 
 
-def run_bench(args: argparse.Namespace) -> int:
-    from seadrone.firmware_bridge.plant import Plant
-    from seadrone.runtime.controller import Controller
-    from seadrone.runtime.metrics import within_goal
-    from seadrone.runtime.scenario import load_scenario, with_vessel
-    from seadrone.runtime.solver import MpcSolver
+@dataclass
+class LoopTimes:
+    solve_ms: list[float]
+    iterations: list[int]
+    problems: list[tuple[np.ndarray, np.ndarray, np.ndarray]]
+    ipopt_fallbacks: int
+    prepare_ms: list[float]
 
-    sc = load_scenario(args.scenario)
-    if args.vessel:
-        sc = with_vessel(sc, args.vessel)
+
+def timed_loop(sc: Scenario, backend: str) -> LoopTimes:
+    """One closed loop on ``backend``, recording each step's time and exact problem."""
     cfg = controller_config(sc)
-    solver = MpcSolver.load(sc.profile, weights=cfg.weights or None)
+    solver = MpcSolver.load(sc.profile, weights=cfg.weights or None, backend=backend)
     ctrl = Controller.for_scenario(sc, solver, cfg)
+    plant = Plant(sc.profile, np.array(sc.start_state), np.array(sc.current_enu_m_s))
+    out = LoopTimes([], [], [], 0, [])
+    period = cfg.control_period_s
+    for k in range(int(round(sc.duration_s / period))):
+        t = k * period
+        plan = ctrl.step(plant.state, t, vessels_at(sc, t))
+        ctrl.prepare()
+        out.solve_ms.append(plan.solve_ms)
+        out.iterations.append(plan.iterations)
+        out.ipopt_fallbacks += int(plan.fallback_to_ipopt)
+        out.prepare_ms.append(solver.last_prepare_ms if backend == "rti" else 0.0)
+        out.problems.append((solver._p.copy(), solver._ubw.copy(), solver._lbg.copy()))
+        state = plant.step(plan.thrust_n, period)
+        if within_goal(sc, state) and ctrl.at_rest(state):
+            break
+    return out
+
+
+def seed_style_times(
+    problems: list[tuple[np.ndarray, np.ndarray, np.ndarray]], solver: MpcSolver
+) -> tuple[list[float], list[int]]:
+    """The same problems the seed's way: CasADi's Ipopt interpreted, from zeros."""
     ocp = load_config()
     seed_opts = {k: v for k, v in ocp.ipopt_common.items() if k != "max_cpu_time"}
     seed = build_solver(
         ocp, "seed_style", **{f"ipopt.{k}": v for k, v in seed_opts.items()}, error_on_fail=False
     )
-    plant = Plant(sc.profile, np.array(sc.start_state), np.array(sc.current_enu_m_s))
-    gen_ms: list[float] = []
-    gen_it: list[int] = []
-    problems: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
-    period = cfg.control_period_s
     n_w = solver.manifest.dim("n_w")
-    # Pass 1: the closed loop on the generated solver, recording each step's exact problem.
-    for k in range(int(round(sc.duration_s / period))):
-        t = k * period
-        plan = ctrl.step(plant.state, t, vessels_at(sc, t))
-        gen_ms.append(plan.solve_ms)
-        gen_it.append(plan.iterations)
-        problems.append((solver._p.copy(), solver._ubw.copy(), solver._lbg.copy()))
-        state = plant.step(plan.thrust_n, period)
-        if within_goal(sc, state) and ctrl.at_rest(state):
-            break
-    # Pass 2: the same problems the seed's way (separately, so neither evicts the other's
-    # caches between steps).
-    seed_ms: list[float] = []
-    seed_it: list[int] = []
+    ms: list[float] = []
+    its: list[int] = []
     for p, ubw, lbg in problems:
         t0 = time.perf_counter()
         seed(x0=np.zeros(n_w), p=p, lbx=solver._lbw, ubx=ubw, lbg=lbg, ubg=solver._ubg)
-        seed_ms.append((time.perf_counter() - t0) * 1e3)
-        seed_it.append(int(seed.stats()["iter_count"]))
-    stacks = {"seed_style": _stats(seed_ms, seed_it), "generated": _stats(gen_ms, gen_it)}
+        ms.append((time.perf_counter() - t0) * 1e3)
+        its.append(int(seed.stats()["iter_count"]))
+    return ms, its
+
+
+def closed_loop_comparison(files: list[Path]) -> list[dict[str, Any]]:
+    """Every scenario on every backend: final-state difference to Ipopt and outcomes."""
+    rows = []
+    for f in files:
+        sc = load_scenario(f)
+        results = {b: simulate(sc, backend=b).result for b in BACKENDS}
+        ref = results["ipopt"]
+        row: dict[str, Any] = {"scenario": sc.name, "file": str(f)}
+        for b, r in results.items():
+            dx = math.hypot(
+                r["final"]["x"] - ref["final"]["x"], r["final"]["y"] - ref["final"]["y"]
+            )
+            row[b] = {
+                "reached": r["reached"],
+                "collisions": r["collisions"],
+                "min_separation_m": r["min_separation_m"],
+                "final_position_diff_to_ipopt_m": round(dx, 4),
+                "same_outcome_as_ipopt": (
+                    r["reached"] == ref["reached"] and r["collisions"] == ref["collisions"]
+                ),
+                "min_separation_diff_to_ipopt_m": (
+                    None
+                    if r["min_separation_m"] is None
+                    else round(abs(r["min_separation_m"] - ref["min_separation_m"]), 3)
+                ),
+                "ipopt_fallbacks": r["ipopt_fallbacks"],
+                "solve_ms": r["solve_ms"],
+            }
+        rows.append(row)
+    return rows
+
+
+def run_bench(args: argparse.Namespace) -> int:
+    sc = load_scenario(args.scenario)
+    if args.vessel:
+        sc = with_vessel(sc, args.vessel)
+    loops = {b: timed_loop(sc, b) for b in BACKENDS}
+    ipopt_solver = MpcSolver.load(sc.profile)
+    seed_ms, seed_it = seed_style_times(loops["ipopt"].problems, ipopt_solver)
+    stacks = {"seed_style": _stats(seed_ms, seed_it)}
+    names = {"ipopt": "generated", "sqp": "sqp", "rti": "rti"}
+    for b, lt in loops.items():
+        st = _stats(lt.solve_ms, lt.iterations)
+        st["first_step_ms"] = round(lt.solve_ms[0], 3)  # always a cold Ipopt start
+        st["ipopt_fallbacks"] = lt.ipopt_fallbacks
+        if b == "rti":
+            st["prepare_ms"] = _stats(lt.prepare_ms, [])
+        stacks[names[b]] = st
     out: dict[str, Any] = {
         "scenario": sc.name,
-        "horizon": solver.steps,
-        "step_s": solver.step_s,
-        "obstacle_slots": solver.slots,
-        "obstacle_slots_active": min(len(sc.obstacles), solver.slots),
+        "horizon": ipopt_solver.steps,
+        "step_s": ipopt_solver.step_s,
+        "obstacle_slots": ipopt_solver.slots,
+        "obstacle_slots_active": min(len(sc.obstacles), ipopt_solver.slots),
         "stacks": stacks,
         "speedup_median": round(
             stacks["seed_style"]["median_ms"] / stacks["generated"]["median_ms"], 2
+        ),
+        "speedup_median_sqp": round(
+            stacks["seed_style"]["median_ms"] / stacks["sqp"]["median_ms"], 2
         ),
         "machine": {
             "cpu": platform.processor() or platform.machine(),
             "python": platform.python_version(),
             "casadi": ca.__version__,
+            "load_average_1min": round(os.getloadavg()[0], 2),
         },
     }
     active = out["obstacle_slots_active"]
-    print(f"bench: {sc.name}, N = {solver.steps}, {active} obstacle slot(s) active")
-    print(f"{'stack':<12} {'median_ms':>10} {'p99_ms':>10} {'max_ms':>10} {'iters':>8}")
+    print(f"bench: {sc.name}, N = {ipopt_solver.steps}, {active} obstacle slot(s) active")
+    cols = ("median_ms", "p99_ms", "max_ms")
+    print(
+        f"{'stack':<12} " + " ".join(f"{c:>10}" for c in cols) + f" {'iters':>8} {'fallbacks':>9}"
+    )
     for name, st in stacks.items():
         print(
             f"{name:<12} {st['median_ms']:>10.3f} {st['p99_ms']:>10.3f} {st['max_ms']:>10.3f} "
-            f"{st['iterations_mean']:>8}"
+            f"{st['iterations_mean']!s:>8} {st.get('ipopt_fallbacks', '-')!s:>9}"
         )
-    print(f"speed-up (median): {out['speedup_median']}x")
+    print(
+        f"speed-up (median): generated {out['speedup_median']}x, sqp {out['speedup_median_sqp']}x"
+    )
+    if not args.no_closed_loop:
+        files = sorted(THESIS.glob("*.toml")) + sorted(COLREG.glob("*.toml"))
+        out["closed_loop"] = closed_loop_comparison(files)
+        head = f"{'closed loop':<38} {'backend':<6} {'reached':<7} {'coll':>4}"
+        print(f"{head} {'sep_m':>7} {'dpos_m':>8}")
+        for row in out["closed_loop"]:
+            for b in BACKENDS:
+                r = row[b]
+                sep = "-" if r["min_separation_m"] is None else f"{r['min_separation_m']:.2f}"
+                print(
+                    f"{row['scenario']:<38} {b:<6} {str(r['reached']):<7} {r['collisions']:>4} "
+                    f"{sep:>7} {r['final_position_diff_to_ipopt_m']:>8.4f}"
+                )
     if args.json:
         write_json_atomic(args.json, out)
     else:

@@ -34,18 +34,22 @@ from .ocp import OcpConfig, build_gauss_newton, load_config
 
 NAME = "seadrone_sqp"
 
-QRQP_OPTIONS = {
-    "print_iter": False,
-    "print_header": False,
-    "print_info": False,
-    "error_on_fail": False,
-}
+def qrqp_options(cfg: OcpConfig) -> dict[str, Any]:
+    return {
+        "print_iter": False,
+        "print_header": False,
+        "print_info": False,
+        "error_on_fail": False,
+        # An active-set QP that needs more changes than this was warm-started from far
+        # away; Ipopt is the better tool then, and a bounded QP keeps the step bounded.
+        "max_iter": int(cfg.sqp["qp_max_iter"]),
+    }
 
 
 def sqp_options(cfg: OcpConfig) -> dict[str, Any]:
     return {
         "qpsol": "qrqp",
-        "qpsol_options": dict(QRQP_OPTIONS),
+        "qpsol_options": qrqp_options(cfg),
         "hessian_approximation": "exact",
         "max_iter": int(cfg.sqp["max_iter"]),
         "tol_pr": float(cfg.sqp["tol_pr"]),
@@ -69,7 +73,7 @@ def build_functions(cfg: OcpConfig) -> tuple[ca.Function, ca.Function, ca.Functi
     data = ca.Function(
         "rti_data", [w, p], [H, grad, Jg, nlp["g"]], ["w", "p"], ["h", "grad", "jac_g", "g"]
     )
-    qp = ca.conic("rti_qp", "qrqp", {"h": H.sparsity(), "a": Jg.sparsity()}, dict(QRQP_OPTIONS))
+    qp = ca.conic("rti_qp", "qrqp", {"h": H.sparsity(), "a": Jg.sparsity()}, qrqp_options(cfg))
     return sqp, data, qp
 
 
@@ -214,7 +218,7 @@ def generate_fast(out_dir: Path = GENERATED_DIR, cfg: OcpConfig | None = None) -
         "c_sha256": hashlib.sha256(src.encode()).hexdigest(),
         "method": "sqpmethod (exact Hessian, L1-merit line search) + qrqp; RTI: qrqp on the "
         "Gauss-Newton Hessian",
-        "options": {k: cfg.sqp[k] for k in ("max_iter", "tol_pr", "tol_du")},
+        "options": dict(cfg.sqp),
         "nnz_h": nnz_h,
         "nnz_jac_g": nnz_j,
     }

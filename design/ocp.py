@@ -93,9 +93,13 @@ def load_config(path: Path = CONFIG_PATH, **override: Any) -> OcpConfig:
         ipopt_common=dict(ip.raw("common") or {}),
         ipopt_cold=dict(ip.raw("cold") or {}),
         ipopt_warm=dict(ip.raw("warm") or {}),
-        sqp={k: sq.number(k, positive=True) for k in ("max_iter", "tol_pr", "tol_du")},
+        sqp={
+            "max_iter": sq.integer("max_iter", minimum=1),
+            "qp_max_iter": sq.integer("qp_max_iter", minimum=1),
+            "tol_pr": sq.number("tol_pr", positive=True),
+            "tol_du": sq.number("tol_du", positive=True),
+        },
     )
-    cfg["sqp"]["max_iter"] = int(cfg["sqp"]["max_iter"])
     for tab in (hz, wt, sc, sq, t):
         tab.finish()
     cfg.update(override)

@@ -55,6 +55,7 @@ class FastSolver:
     manifest: Manifest
     lib: Any
     ffi: Any
+    sqp_max_iter: int = 10  # from the manifest at load; a run may lower it
     _rows: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
     _cols: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
     _lin: _Linearisation | None = None
@@ -75,7 +76,7 @@ class FastSolver:
             raise SolverLoadError(
                 f"{library}: built from {got}, manifest says {want} (run `make build`)"
             )
-        solver = cls(manifest, lib, ffi)
+        solver = cls(manifest, lib, ffi, int(manifest.data["fast_solver"]["options"]["max_iter"]))
         solver._read_jacobian_pattern()
         return solver
 
@@ -91,10 +92,6 @@ class FastSolver:
 
     def _ptr(self, a: np.ndarray) -> Any:
         return self.ffi.cast("double *", self.ffi.from_buffer(a))
-
-    @property
-    def max_iter(self) -> int:
-        return int(self.manifest.data["fast_solver"]["options"]["max_iter"])
 
     # ---- checks ---------------------------------------------------------------------------
     @staticmethod
@@ -123,7 +120,7 @@ class FastSolver:
         lam_g = np.zeros(m.dim("n_g"))
         f = np.zeros(1)
         rc = self.lib.seadrone_sqp_solve(
-            self.max_iter,
+            self.sqp_max_iter,
             self._ptr(p),
             self._ptr(guess.w),
             self._ptr(guess.lam_w),

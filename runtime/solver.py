@@ -395,8 +395,10 @@ class MpcSolver:
             return None
         drift = float(np.max(np.abs(p[self._drift_mask] - self._prepared_p[self._drift_mask])))
         if drift > RTI_PARAMETER_DRIFT:
-            self.fast.forget()
-            return FastAnswer(False, p, p, p, 0, f"parameters moved {drift:.2f} since preparation")
+            # The reference or an obstacle jumped (a new waypoint, a new vessel): the prepared
+            # linearisation is stale, so linearise again now with the real parameters. This
+            # step then costs a preparation as well as the QP, still far less than Ipopt.
+            self.fast.prepare(p, self._shifted(self._warm, elapsed_s, x))
         return self.fast.feedback(x, self._lbw, self._ubw, self._lbg, self._ubg)
 
     @property

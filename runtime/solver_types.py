@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import json
+import math
 import re
 from dataclasses import dataclass
 from pathlib import Path
@@ -14,7 +15,10 @@ import numpy as np
 from seadrone.generated import GENERATED_DIR
 
 MANIFEST = GENERATED_DIR / "manifest.json"
-INF = 1e20  # Ipopt treats |bound| >= 1e19 as no bound; the QP code treats inf alike
+# A real infinity: Ipopt reads it as "no bound" (anything beyond 1e19 is), and qrqp, which
+# takes 1e20 for a real (if distant) bound, needs it to keep unbounded rows out of its
+# active set.
+INF = math.inf
 
 
 class SolverLoadError(RuntimeError):

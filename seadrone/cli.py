@@ -185,6 +185,7 @@ def cmd_hil(args: argparse.Namespace) -> int:
         vessel_spec=args.vessel,
         log_dir=args.log_dir,
         deadline_s=args.deadline,
+        solver_backend=args.solver,
     )
     try:
         run = run_hil(sc, options)
@@ -262,6 +263,11 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--json", help="write the benchmark JSON here")
     b.add_argument("--scenario", default=str(THESIS_SCENARIOS / "stationary_obstacle_180kg.toml"))
     b.add_argument("--vessel", default=None)
+    b.add_argument(
+        "--no-closed-loop",
+        action="store_true",
+        help="skip the closed-loop comparison of the backends on every scenario",
+    )
     b.set_defaults(func=cmd_bench)
 
     r = sub.add_parser("run", help="the runtime on the boat: MAVLink control loop (Pi)")
@@ -325,6 +331,12 @@ def build_parser() -> argparse.ArgumentParser:
         type=float,
         metavar="S",
         help="the runtime's step deadline (default: its control period, 0.1 s)",
+    )
+    h.add_argument(
+        "--solver",
+        choices=["ipopt", "sqp", "rti"],
+        default="ipopt",
+        help="the runtime's MPC backend ([solver] backend)",
     )
     h.set_defaults(func=cmd_hil)
     return ap

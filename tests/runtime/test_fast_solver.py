@@ -1,0 +1,147 @@
+"""The fast solver (SQP and real-time iteration): self-contained C, same answers as Ipopt,
+and the same-step fallback to Ipopt when it cannot answer."""
+
+from __future__ import annotations
+
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from seadrone.runtime.solver import MpcSolver
+from seadrone.runtime.solver_types import WarmStart
+from tests.design.test_generated_vs_interpreted import reference_problem
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+@pytest.fixture(scope="module")
+def ipopt(wamv):
+    return MpcSolver.load(wamv)
+
+
+@pytest.fixture(scope="module")
+def sqp(wamv):
+    return MpcSolver.load(wamv, backend="sqp")
+
+
+@pytest.fixture(scope="module")
+def rti(wamv):
+    return MpcSolver.load(wamv, backend="rti")
+
+
+def test_the_fast_solver_builds_with_a_c_compiler_and_libm_alone(tmp_path):
+    src = (REPO / "generated" / "seadrone_sqp.c").read_text()
+    includes = {line.split()[1] for line in src.splitlines() if line.startswith("#include")}
+    assert includes <= {"<math.h>", "<stdio.h>", "<stdarg.h>", "<string.h>", "<stdlib.h>"}
+    out = tmp_path / "libfast.so"
+    # No -I at all: nothing of Ipopt can be found, and nothing is needed.
+    subprocess.run(
+        [
+            "gcc",
+            "-O1",
+            "-fPIC",
+            "-shared",
+            "-w",
+            "-o",
+            str(out),
+            str(REPO / "generated" / "seadrone_sqp.c"),
+            "-lm",
+        ],
+        check=True,
+    )
+    deps = subprocess.run(["ldd", str(out)], capture_output=True, text=True, check=True).stdout
+    assert "ipopt" not in deps and "mumps" not in deps and "gfortran" not in deps
+
+
+def solved_reference(ipopt):
+    ipopt.reset()
+    state, ref, obs = reference_problem(ipopt)
+    plan = ipopt.solve(state, ref, obs, previous_thrust=(80.0, 90.0))
+    assert plan.ok
+    return state, ref, obs, ipopt._out_w.copy()
+
+
+def test_sqp_converges_to_the_ipopt_solution_from_a_warm_start(ipopt, sqp):
+    state, ref, obs, w_ipopt = solved_reference(ipopt)
+    sqp.reset()
+    first = sqp.solve(state, ref, obs, previous_thrust=(80.0, 90.0))
+    assert first.backend == "ipopt"  # a cold start is Ipopt's job
+    second = sqp.solve(state, ref, obs, previous_thrust=(80.0, 90.0))
+    assert second.ok and second.backend == "sqp" and not second.fallback_to_ipopt
+    np.testing.assert_allclose(sqp._warm.w, w_ipopt, rtol=1e-3, atol=1e-3)
+
+
+def test_the_ipopt_solution_is_a_fixed_point_of_the_real_time_iteration(ipopt, rti):
+    """Linearised at the optimum, the RTI QP's step is (nearly) zero: the Gauss-Newton QP has
+    the exact gradient and constraint Jacobian, so a KKT point stays one."""
+    state, ref, obs, w_ipopt = solved_reference(ipopt)
+    rti.reset()
+    rti.solve(state, ref, obs, previous_thrust=(80.0, 90.0))  # cold: Ipopt
+    rti.prepare_next(0.0)
+    plan = rti.solve(state, ref, obs, previous_thrust=(80.0, 90.0))
+    assert plan.backend == "rti" and plan.ok
+    X_rti, U_rti, _ = rti._split(rti._warm.w)
+    X_ip, U_ip, _ = ipopt._split(w_ipopt)
+    np.testing.assert_allclose(X_rti, X_ip, atol=5e-3)
+    np.testing.assert_allclose(U_rti, U_ip, atol=0.5)  # newtons out of hundreds
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("backend", ["sqp", "rti"])
+@pytest.mark.parametrize(
+    "name", ["no_obstacle_1", "stationary_obstacle_180kg", "moving_obstacle_crossing", "head_on"]
+)
+def test_fast_backends_reach_the_same_outcome_as_ipopt(name, backend):
+    from seadrone.runtime.scenario import load_scenario
+    from seadrone.runtime.simulate import simulate
+
+    sc = load_scenario(REPO / "scenarios" / "thesis" / f"{name}.toml")
+    ref = simulate(sc, backend="ipopt").result
+    r = simulate(sc, backend=backend).result
+    assert r["solver"] == backend
+    assert r["reached"] == ref["reached"] is True
+    assert r["collisions"] == ref["collisions"] == 0
+    if sc.obstacles:
+        assert r["min_separation_m"] >= sc.min_separation_m
+    dx = np.hypot(r["final"]["x"] - ref["final"]["x"], r["final"]["y"] - ref["final"]["y"])
+    if backend == "sqp":  # converged solves: the same closed loop
+        assert dx <= 0.05
+        if sc.obstacles:
+            assert abs(r["min_separation_m"] - ref["min_separation_m"]) <= 0.2
+
+
+def test_a_failing_fast_step_falls_back_to_ipopt_in_the_same_step(ipopt, sqp):
+    state, ref, obs, w_ipopt = solved_reference(ipopt)
+    sqp.reset()
+    sqp.solve(state, ref, obs, previous_thrust=(80.0, 90.0))
+    sqp._warm = WarmStart(sqp._warm.w * 0.5, sqp._warm.lam_w * 0.0, sqp._warm.lam_g * 0.0)
+    sqp.fast.sqp_max_iter = 1  # cannot converge from there in one iteration
+    try:
+        plan = sqp.solve(state, ref, obs, previous_thrust=(80.0, 90.0))
+    finally:
+        sqp.fast.sqp_max_iter = int(sqp.manifest.data["fast_solver"]["options"]["max_iter"])
+    assert plan.ok and plan.backend == "ipopt" and plan.fallback_to_ipopt
+    assert "did not converge" in plan.reason
+    np.testing.assert_allclose(sqp._warm.w, w_ipopt, rtol=1e-3, atol=1e-3)
+
+
+def test_an_rti_step_without_preparation_is_answered_by_ipopt(ipopt, rti):
+    state, ref, obs, _ = solved_reference(ipopt)
+    rti.reset()
+    rti.solve(state, ref, obs)
+    plan = rti.solve(state, ref, obs)  # prepare_next was not called
+    assert plan.ok and plan.backend == "ipopt" and not plan.fallback_to_ipopt
+
+
+def test_every_backend_returns_finite_thrust_within_limits(wamv, ipopt, sqp, rti):
+    lo, hi = wamv.thrust_limits_n
+    for solver in (ipopt, sqp, rti):
+        state, ref, obs, _ = solved_reference(ipopt)
+        solver.reset()
+        for _ in range(5):
+            plan = solver.solve(state, ref, obs, elapsed_s=0.1)
+            solver.prepare_next(0.1)
+            assert np.all(np.isfinite(plan.thrust_n))
+            assert np.all(plan.thrust_n >= lo) and np.all(plan.thrust_n <= hi)
