@@ -77,3 +77,9 @@ deploy-test:
 
 pi-check: setup
 	$(SUDO) deploy/pi-check.sh $(PI_CHECK_SUITES)
+
+# ---- hardware-in-the-loop: `seadrone run` drives the SITL stub over a pty at 115200 baud --
+hil: setup build
+	$(SEADRONE) hil scenarios/thesis/no_obstacle_1.toml --vessel wamv --baud 115200 \
+	  --json out/hil/no_obstacle_1.wamv.json --plot out/hil/no_obstacle_1.wamv.png \
+	  --log-dir out/hil/no_obstacle_1.wamv

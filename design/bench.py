@@ -34,6 +34,7 @@ from .ocp import load_config
 REPO = Path(__file__).resolve().parent.parent
 THESIS = REPO / "scenarios" / "thesis"
 COLREG = REPO / "scenarios" / "colreg"
+PATHS = REPO / "scenarios" / "paths"
 
 
 def _stats(ms: list[float], iters: list[int]) -> dict[str, float]:
@@ -131,6 +132,40 @@ def closed_loop_comparison(files: list[Path]) -> list[dict[str, Any]]:
     return rows
 
 
+def path_following_comparison(files: list[Path]) -> dict[str, Any]:
+    """The MPC against the line-of-sight baseline on every path scenario, scored by the same
+    code (``runtime.baseline.path_following_metrics``)."""
+    from seadrone.runtime.baseline import path_following_metrics, simulate_baseline
+
+    out: dict[str, Any] = {}
+    for f in files:
+        sc = load_scenario(f)
+        run = simulate(sc)
+        mpc = path_following_metrics(sc, run.history)
+        base = simulate_baseline(sc)
+        keys = (
+            "mean_cross_track_m",
+            "max_cross_track_m",
+            "mean_cross_track_straight_m",
+            "max_cross_track_straight_m",
+            "mean_speed_over_ground_straight_m_s",
+        )
+        row: dict[str, Any] = {
+            "mpc": {k: round(float(mpc[k]), 3) for k in keys},
+            "baseline": {k: round(float(base[k]), 3) for k in keys},
+        }
+        row["mpc"]["time_s"] = run.result["time_to_goal_s"] or sc.duration_s
+        row["mpc"]["reached"] = run.result["reached"]
+        row["mpc"]["current_estimate_error_m_s"] = run.result.get("current_estimate_error_m_s")
+        row["baseline"]["time_s"] = round(float(base["time_s"]), 2)
+        row["baseline"]["reached"] = base["reached"]
+        row["mean_cross_track_ratio"] = round(
+            base["mean_cross_track_m"] / max(mpc["mean_cross_track_m"], 1e-9), 2
+        )
+        out[sc.name] = row
+    return out
+
+
 def run_bench(args: argparse.Namespace) -> int:
     sc = load_scenario(args.scenario)
     if args.vessel:
@@ -194,6 +229,16 @@ def run_bench(args: argparse.Namespace) -> int:
                     f"{row['scenario']:<38} {b:<6} {str(r['reached']):<7} {r['collisions']:>4} "
                     f"{sep:>7} {r['final_position_diff_to_ipopt_m']:>8.4f}"
                 )
+    if not args.no_path_following:
+        out["path_following"] = path_following_comparison(sorted(PATHS.glob("*.toml")))
+        print(f"{'path following':<28} {'mpc mean/max':>14} {'los mean/max':>14} {'ratio':>6}")
+        for name, row in out["path_following"].items():
+            m, b = row["mpc"], row["baseline"]
+            print(
+                f"{name:<28} {m['mean_cross_track_m']:>6.3f}/{m['max_cross_track_m']:<7.3f}"
+                f" {b['mean_cross_track_m']:>6.3f}/{b['max_cross_track_m']:<7.3f}"
+                f" {row['mean_cross_track_ratio']:>6.1f}"
+            )
     if args.json:
         write_json_atomic(args.json, out)
     else:

@@ -34,6 +34,7 @@ from .ocp import OcpConfig, build_gauss_newton, load_config
 
 NAME = "seadrone_sqp"
 
+
 def qrqp_options(cfg: OcpConfig) -> dict[str, Any]:
     return {
         "print_iter": False,

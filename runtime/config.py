@@ -43,6 +43,8 @@ file (profile, signing key, tlog, log) are relative to the config file's directo
     ais_max_age_s = 10.0             # forget an AIS contact not heard for this long
     [filter]                         # runtime/state_filter.py: GPS position smoothing
     position_gain = 0.15             # weight of each new fix (1.0 = raw GLOBAL_POSITION_INT)
+    [solver]
+    backend = "ipopt"                # or "sqp" / "rti" (fall back to Ipopt in the same step)
     [loop]
     deadline_s = 0.1                 # default: the control period; a step ending later is a miss
     align_to_telemetry = true        # slew the grid's phase to just after each position fix
@@ -80,6 +82,7 @@ from .scenario import (
     Scenario,
     Waypoint,
 )
+from .solver import BACKENDS
 from .state_filter import PositionFilterConfig
 
 #: Modes in which ArduPilot Rover passes RC1/RC3 straight to the thrusters (two paddles).
@@ -126,6 +129,14 @@ class SafetyConfig:
 
 
 @dataclass(frozen=True)
+class SolverConfig:
+    """``[solver]``: which generated MPC backend (``runtime/solver.py``); the fast ones fall
+    back to Ipopt in the same step when they fail."""
+
+    backend: str = "ipopt"
+
+
+@dataclass(frozen=True)
 class LoopConfig:
     """``[loop]``: deadline accounting and the grid's phase (runtime/loop.py)."""
 
@@ -168,6 +179,7 @@ class RuntimeConfig:
     safety: SafetyConfig = field(default_factory=SafetyConfig)
     filter: PositionFilterConfig = field(default_factory=PositionFilterConfig)
     loop: LoopConfig = field(default_factory=LoopConfig)
+    solver: SolverConfig = field(default_factory=SolverConfig)
     log: LogConfig = field(default_factory=LogConfig)
 
     def mission_scenario(
@@ -342,6 +354,12 @@ def _loop(t: Table, period_s: float) -> LoopConfig:
     return cfg
 
 
+def _solver(t: Table) -> SolverConfig:
+    cfg = SolverConfig(t.string("backend", SolverConfig.backend, choices=BACKENDS))
+    t.finish()
+    return cfg
+
+
 def _log(t: Table, base: Path) -> LogConfig:
     path = _path(base, t.string("path", ""))
     if path is not None and not Path(path).parent.is_dir():
@@ -369,6 +387,7 @@ def parse_runtime_config(data: dict[str, Any], source: str | Path) -> RuntimeCon
     safety = _safety(t.table("safety"))
     position_filter = _filter(t.table("filter"))
     loop = _loop(t.table("loop"), controller.control_period_s)
+    solver = _solver(t.table("solver"))
     log = _log(t.table("log"), base)
     t.finish()
     return RuntimeConfig(
@@ -382,6 +401,7 @@ def parse_runtime_config(data: dict[str, Any], source: str | Path) -> RuntimeCon
         safety=safety,
         filter=position_filter,
         loop=loop,
+        solver=solver,
         log=log,
     )
 

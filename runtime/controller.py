@@ -10,7 +10,7 @@ into the separation the user declared.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Hashable, Mapping, Sequence
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
@@ -20,8 +20,9 @@ import numpy as np
 from seadrone.firmware_bridge.settings import Table
 from seadrone.firmware_bridge.vessel import VesselProfile
 
+from .colreg import ColregConfig, ColregPlanner, PlannerOutput
 from .guidance import DEFAULT_CRUISE_SPEED_M_S, GuidanceConfig, RouteGuidance
-from .planner import STARBOARD, PlannerConfig, deflect_reference
+from .planner import PlannerConfig
 from .scenario import Scenario
 from .solver import MpcSolver, Obstacle, Plan
 
@@ -84,10 +85,16 @@ class Vessel:
     vx_m_s: float
     vy_m_s: float
     radius_m: float
+    # A stable identity (MMSI, scenario index) when the source has one; without it the COLREG
+    # planner associates vessels from step to step by position.
+    id: Hashable | None = None
 
 
 @dataclass
 class Controller:
+    """Guidance -> COLREG planner -> MPC. ``colreg`` is built from the profile if not given;
+    ``last_planner`` is the planner's output of the latest step (roles, plan) for logs."""
+
     solver: MpcSolver
     guidance: RouteGuidance
     profile: VesselProfile
@@ -95,6 +102,17 @@ class Controller:
     min_separation_m: float
     _thrust_prev: np.ndarray = field(default_factory=lambda: np.zeros(2))
     _last_t: float | None = None
+    colreg: ColregPlanner | None = None
+    last_planner: PlannerOutput | None = None
+
+    def __post_init__(self) -> None:
+        if self.colreg is None:
+            self.colreg = ColregPlanner(
+                ColregConfig(),
+                own_radius_m=self.profile.hull_radius_m,
+                min_separation_m=self.min_separation_m,
+                planner=PlannerConfig(self.config.reference_margin_m),
+            )
 
     @classmethod
     def for_scenario(
@@ -118,20 +136,17 @@ class Controller:
         state: np.ndarray,
         t_s: float,
         vessels: Sequence[Vessel] = (),
-        current_enu_m_s: Sequence[float] = (0.0, 0.0),
+        current_enu_m_s: Sequence[float] | np.ndarray = (0.0, 0.0),
     ) -> Plan:
         elapsed = 0.0 if self._last_t is None else max(0.0, t_s - self._last_t)
         self._last_t = t_s
         ref = self.guidance.reference(state, self.solver.steps, self.solver.step_s)
         slots = self.obstacle_slots(vessels)
-        if slots:
-            ref = deflect_reference(
-                ref,
-                slots,
-                self.solver.step_s,
-                [STARBOARD] * len(slots),
-                PlannerConfig(self.config.reference_margin_m),
-            )
+        assert self.colreg is not None  # set in __post_init__
+        # The planner runs with no vessels too: after an avoidance it brings the boat back.
+        out = self.colreg.plan(state, t_s, ref, self.guidance, vessels, slots, self.solver.step_s)
+        self.last_planner = out
+        ref = out.reference
         plan = self.solver.solve(state, ref, slots, self._thrust_prev, current_enu_m_s, elapsed)
         self._thrust_prev = plan.thrust_n.copy()
         return plan
@@ -140,8 +155,15 @@ class Controller:
         """After the command is out: let the solver prepare the next step (RTI only)."""
         self.solver.prepare_next(self.config.control_period_s)
 
-    def at_rest(self, state: np.ndarray) -> bool:
+    def at_rest(
+        self, state: np.ndarray, current_enu_m_s: Sequence[float] | np.ndarray = (0.0, 0.0)
+    ) -> bool:
+        """Nearly still over ground (holding station in a current means moving through the
+        water) and hardly turning."""
+        c, s = math.cos(state[2]), math.sin(state[2])
+        ve = state[3] * c - state[4] * s + current_enu_m_s[0]
+        vn = state[3] * s + state[4] * c + current_enu_m_s[1]
         return (
-            math.hypot(state[3], state[4]) <= self.config.rest_speed_m_s
+            math.hypot(ve, vn) <= self.config.rest_speed_m_s
             and abs(math.degrees(state[5])) <= self.config.rest_yaw_rate_deg_s
         )

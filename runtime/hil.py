@@ -255,6 +255,7 @@ def runtime_config_for_scenario(
     link_overrides: Mapping[str, Any] | None = None,
     safety_overrides: Mapping[str, Any] | None = None,
     loop_overrides: Mapping[str, Any] | None = None,
+    solver_backend: str | None = None,
 ) -> dict[str, Any]:
     """The ``seadrone run`` config that flies ``scenario`` (mission in the stub's ENU frame)."""
     if scenario.goal.yaw_rad is not None or len(scenario.waypoints) == 1:
@@ -295,6 +296,8 @@ def runtime_config_for_scenario(
         cfg["controller"] = scenario.controller
     if loop_overrides:
         cfg["loop"] = dict(loop_overrides)
+    if solver_backend:
+        cfg["solver"] = {"backend": solver_backend}
     if log_path:
         cfg["log"] = {"path": log_path, "file_level": "debug", "stderr_level": "info"}
     return cfg
@@ -388,6 +391,7 @@ class HilOptions:
     log_dir: str | None = None  # keep the runtime's config, log, tlog, summary here
     deadline_s: float | None = None  # the runtime's [loop] deadline_s (default: its period)
     runtime_nice: int = RUNTIME_NICE
+    solver_backend: str = "ipopt"
     startup_timeout_s: float = 60.0
     stop_timeout_s: float = 10.0
 
@@ -421,7 +425,8 @@ def run_hil(scenario: Scenario, options: HilOptions | None = None) -> HilRun:
     ctrl_cfg = parse_controller_config(sc.controller, sc.source)
     tmp: tempfile.TemporaryDirectory[str] | None = None
     if opts.log_dir:
-        work = Path(opts.log_dir)
+        # Absolute: the runtime resolves relative paths against its config file's folder.
+        work = Path(opts.log_dir).resolve()
         work.mkdir(parents=True, exist_ok=True)
     else:
         tmp = tempfile.TemporaryDirectory(prefix="seadrone-hil-")
@@ -458,6 +463,7 @@ def _run_hil(
         tlog_path=str(work / "runtime.tlog"),
         log_path=str(work / "runtime.jsonl"),
         loop_overrides={"deadline_s": opts.deadline_s} if opts.deadline_s else None,
+        solver_backend=opts.solver_backend,
     )
     config_path.write_text(dump_toml(config))
     proc = subprocess.Popen(
@@ -510,10 +516,13 @@ def _run_hil(
         "baud": opts.baud,
         "latency_ms": summary.get("latency_ms"),
         "deadline_misses": summary.get("deadline_misses"),
+        "deadline_s": summary.get("deadline_s"),
+        "overruns": summary.get("overruns"),
         "solve_ms": summary.get("solve_ms"),
         "solver_failures": summary.get("solver_failures"),
         "steps": summary.get("steps"),
         "runtime_exit_code": code,
+        "solver": summary.get("solver", opts.solver_backend),
     }
     result = result_json(sc, history, "hil", reached, t_goal, extra)
     return HilRun(sc, history, result, summary, code, out.lines)

@@ -566,6 +566,7 @@ class ControlLoop:
             fix_xy=[round(v, 3) for v in raw_xy],
             status=plan.status,
             iterations=plan.iterations,
+            ipopt_fallback=plan.fallback_to_ipopt,
             solve_ms=round(plan.solve_ms, 3),
             vessels=len(vessels),
         )
@@ -578,6 +579,9 @@ class ControlLoop:
             self._note_neutral(pwm.reason, pwm.detail)
             record["thrust_n"] = [round(float(v), 2) for v in plan.thrust_n]
         sent_s = time.monotonic()
+        # The command is out: the real-time-iteration backend linearises for the next step
+        # now, off the latency path (a no-op for the other backends).
+        controller.prepare()
         self.stats.engaged_steps += 1
         latency_ms = (sent_s - fix_s) * 1e3
         self.stats.latency_ms.append(latency_ms)
@@ -709,6 +713,7 @@ class ControlLoop:
         ls = self.link.stats()
         return {
             "config": self.config.name,
+            "solver": self.solver.backend,
             "exit_reason": exit_reason,
             "steps": s.steps,
             "engaged_steps": s.engaged_steps,
@@ -768,7 +773,11 @@ def run_runtime(
 
     request = _StopRequest(stop or threading.Event())
     with structured_logging(config.log.path, config.log.file_level, config.log.stderr_level):
-        solver = MpcSolver.load(config.vehicle.profile, weights=config.controller.weights or None)
+        solver = MpcSolver.load(
+            config.vehicle.profile,
+            weights=config.controller.weights or None,
+            backend=config.solver.backend,
+        )
         previous: dict[signal.Signals, Any] = {}
         if threading.current_thread() is threading.main_thread():
             for sig in (signal.SIGINT, signal.SIGTERM):
@@ -794,6 +803,7 @@ def run_runtime(
             endpoint=config.link.endpoint,
             baud=config.link.baud,
             profile=config.vehicle.profile.name,
+            solver=solver.backend,
             sim_arm=sim_arm,
             period_s=loop.period_s,
             tlog=config.link.tlog_path,

@@ -14,6 +14,7 @@ The run stops when the goal is reached (within tolerance and at rest) or at ``du
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any
 
@@ -22,6 +23,7 @@ import numpy as np
 from seadrone.firmware_bridge.plant import Plant
 
 from .controller import Controller, ControllerConfig, Vessel, parse_controller_config
+from .estimator import CurrentEstimator, NavMeasurement
 from .metrics import History, result_json, within_goal
 from .scenario import Scenario
 from .solver import MpcSolver
@@ -47,12 +49,27 @@ def controller_config(scenario: Scenario) -> ControllerConfig:
     return parse_controller_config(scenario.controller, scenario.source)
 
 
+def ground_measurement(
+    t_s: float, state: np.ndarray, current_enu_m_s: np.ndarray
+) -> NavMeasurement:
+    """What GNSS and compass would report for a truth state: position, velocity over ground
+    (through-water velocity rotated to ENU plus the current), yaw and yaw rate."""
+    c, s = math.cos(state[2]), math.sin(state[2])
+    ve = state[3] * c - state[4] * s + current_enu_m_s[0]
+    vn = state[3] * s + state[4] * c + current_enu_m_s[1]
+    return NavMeasurement(t_s, state[0], state[1], state[2], state[5], ve, vn)
+
+
 def simulate(
     scenario: Scenario,
     solver: MpcSolver | None = None,
     config: ControllerConfig | None = None,
     backend: str = "ipopt",
+    estimate_current: bool = True,
 ) -> SimulationRun:
+    """Run the scenario. With ``estimate_current`` the MPC gets the on-line estimate of the
+    water current (``runtime/estimator.py``, fed with what GNSS and compass would measure)
+    once the estimator says it is valid; without it the MPC assumes still water."""
     cfg = config or controller_config(scenario)
     solver = solver or MpcSolver.load(
         scenario.profile, weights=cfg.weights or None, backend=backend
@@ -63,15 +80,22 @@ def simulate(
         scenario.profile, np.array(scenario.start_state), np.array(scenario.current_enu_m_s)
     )
     history = History()
+    estimator = CurrentEstimator(scenario.profile) if estimate_current else None
+    current_param = np.zeros(2)
+    current_true = np.array(scenario.current_enu_m_s)
     period = cfg.control_period_s
     steps = int(round(scenario.duration_s / period))
     reached, t_goal = False, None
     for k in range(steps):
         t = k * period
-        plan = ctrl.step(plant.state, t, vessels_at(scenario, t))
+        plan = ctrl.step(plant.state, t, vessels_at(scenario, t), current_param)
         ctrl.prepare()
         state = plant.step(plan.thrust_n, period)
         t_next = (k + 1) * period
+        if estimator is not None:
+            est = estimator.update(ground_measurement(t_next, state, current_true), plan.thrust_n)
+            if est.valid:
+                current_param = np.asarray(est.current_enu_m_s, dtype=float)
         cross = ctrl.guidance.progress(state[0], state[1]).cross_track_m
         obs_xy = np.array([o.position_at(t_next) for o in scenario.obstacles]).reshape(-1, 2)
         history.add(
@@ -85,8 +109,17 @@ def simulate(
             obs_xy,
             plan.fallback_to_ipopt,
         )
-        if within_goal(scenario, state) and ctrl.at_rest(state):
+        # A closed route (a figure of eight) starts at its goal: arrival also needs the
+        # progress along the route to be complete.
+        route_done = ctrl.guidance.progress(state[0], state[1]).remaining_m <= cfg.arrival_radius_m
+        if route_done and within_goal(scenario, state) and ctrl.at_rest(state, current_true):
             reached, t_goal = True, t_next
             break
-    result = result_json(scenario, history, "simulate", reached, t_goal, {"solver": solver.backend})
+    extra: dict[str, Any] = {"solver": solver.backend}
+    if estimator is not None:
+        extra["current_estimate_enu_m_s"] = [round(float(c), 4) for c in current_param]
+        extra["current_estimate_error_m_s"] = round(
+            float(np.hypot(*(current_param - current_true))), 4
+        )
+    result = result_json(scenario, history, "simulate", reached, t_goal, extra)
     return SimulationRun(scenario, history, result)

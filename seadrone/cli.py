@@ -268,6 +268,11 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="skip the closed-loop comparison of the backends on every scenario",
     )
+    b.add_argument(
+        "--no-path-following",
+        action="store_true",
+        help="skip the MPC vs line-of-sight comparison on the path scenarios",
+    )
     b.set_defaults(func=cmd_bench)
 
     r = sub.add_parser("run", help="the runtime on the boat: MAVLink control loop (Pi)")
