@@ -410,23 +410,13 @@ class MpcSolver:
         return mask
 
     def _accept_fast(self, t0: float, answer: FastAnswer) -> Plan:
-        X, U, S = self._split(answer.w)
-        lo, hi = self.profile.thrust_limits_n
-        U = np.clip(U, lo, hi)
-        ws = WarmStart(answer.w.copy(), answer.lam_w.copy(), answer.lam_g.copy())
-        self._warm = ws
-        self._last_good = ws
-        return Plan(
-            thrust_n=U[0].copy(),
-            trajectory=X.copy(),
-            thrusts_n=U.copy(),
-            status=STATUS_SOLVED,
+        return self._accept_solution(
+            t0,
+            WarmStart(answer.w.copy(), answer.lam_w.copy(), answer.lam_g.copy()),
             solver_code=0,
             ipopt_status=-1,
             iterations=answer.iterations,
-            solve_ms=(time.perf_counter() - t0) * 1e3,
             attempts=1,
-            max_slack_m=float(S.max()) if S.size else 0.0,
             backend=self.backend,
         )
 
@@ -461,10 +451,30 @@ class MpcSolver:
         self.last_prepare_ms = (time.perf_counter() - t0) * 1e3
 
     def _accept(self, t0: float, attempts: int, rc: int) -> Plan:
-        X, U, S = self._split(self._out_w)
-        lo, hi = self.profile.thrust_limits_n
-        U = np.clip(U, lo, hi)
-        ws = WarmStart(self._out_w.copy(), self._out_lam_w.copy(), self._out_lam_g.copy())
+        return self._accept_solution(
+            t0,
+            WarmStart(self._out_w.copy(), self._out_lam_w.copy(), self._out_lam_g.copy()),
+            solver_code=rc,
+            ipopt_status=int(self.lib.seadrone_mpc_last_ipopt_status()),
+            iterations=int(self.lib.seadrone_mpc_last_iterations()),
+            attempts=attempts,
+            backend="ipopt",
+        )
+
+    def _accept_solution(
+        self,
+        t0: float,
+        ws: WarmStart,
+        *,
+        solver_code: int,
+        ipopt_status: int,
+        iterations: int,
+        attempts: int,
+        backend: str,
+    ) -> Plan:
+        """A solved step: keep it as the warm start and the last good plan, return the plan."""
+        X, U, S = self._split(ws.w)
+        U = np.clip(U, *self.profile.thrust_limits_n)
         self._warm = ws
         self._last_good = ws
         return Plan(
@@ -472,12 +482,13 @@ class MpcSolver:
             trajectory=X.copy(),
             thrusts_n=U.copy(),
             status=STATUS_SOLVED,
-            solver_code=rc,
-            ipopt_status=int(self.lib.seadrone_mpc_last_ipopt_status()),
-            iterations=int(self.lib.seadrone_mpc_last_iterations()),
+            solver_code=solver_code,
+            ipopt_status=ipopt_status,
+            iterations=iterations,
             solve_ms=(time.perf_counter() - t0) * 1e3,
             attempts=attempts,
             max_slack_m=float(S.max()) if S.size else 0.0,
+            backend=backend,
         )
 
     def _fallback(self, elapsed_s: float, reason: str, t0: float, rc: int, attempts: int) -> Plan:
