@@ -344,6 +344,9 @@ def build_parser() -> argparse.ArgumentParser:
         help="the runtime's MPC backend ([solver] backend)",
     )
     h.set_defaults(func=cmd_hil)
+    from seadrone.runtime.doctor import add_parser as add_doctor
+
+    add_doctor(sub)
     return ap
 
 
