@@ -18,7 +18,17 @@ What a ground station or the runtime sees is the control-unit contract of DESIGN
   every other mode gives neutral (this stub does not navigate);
 - SERVO_OUTPUT_RAW (servo1 port, servo3 starboard), SYS_STATUS, GLOBAL_POSITION_INT,
   ATTITUDE, LOCAL_POSITION_NED at their message intervals, AIS_VESSEL for each obstacle;
-- with a signing key, unsigned frames are refused (except RADIO_STATUS, as ArduPilot).
+- with a signing key, unsigned frames are refused (except RADIO_STATUS, as ArduPilot);
+- the mission protocol (mission type 0 only; fence and rally answer an empty count): an
+  upload (MISSION_COUNT -> MISSION_REQUEST_INT per item, re-requested after 1 s of silence,
+  given up after 5 -> MISSION_ACK ACCEPTED) replaces the stored mission, downloads
+  (MISSION_REQUEST_LIST, MISSION_REQUEST_INT / MISSION_REQUEST -> MISSION_ITEM_INT) answer
+  from it, MISSION_CLEAR_ALL empties it. :attr:`SitlStub.mission_version` counts the
+  changes. The stored items are kept as sent (ArduPilot would overwrite item 0 with home).
+  MISSION_CURRENT / MISSION_ITEM_REACHED from the companion (which reports progress because
+  it steers in MANUAL) are recorded in :attr:`SitlStub.mission_reports` and re-sent as the
+  vehicle's own, so a ground station on another transport (:class:`FanoutTransport`) sees
+  them.
 
 Behind it is the truth the controller does not know exactly: :class:`~.plant.Plant` (quadratic
 drag, thrust lag, RK4), fed with ``profile.curve.thrust_n(command from PWM)``, a water current,
@@ -50,6 +60,7 @@ from types import FrameType
 import numpy as np
 
 from .codec import Codec, Message, load_signing_key, mavlink2
+from .mission import MISSION_TYPE_MISSION, MissionItem
 from .plant import Plant
 from .pty_link import PtyPair, open_pty_pair
 from .telemetry import (
@@ -236,6 +247,84 @@ class StubCounters:
     writes_dropped: int = 0
 
 
+@dataclass(frozen=True)
+class MissionReport:
+    """A MISSION_CURRENT / MISSION_ITEM_REACHED the stub received (stub time)."""
+
+    kind: str  # "current" or "reached"
+    seq: int
+    time_s: float
+    source_system: int
+    mission_version: int
+
+
+@dataclass
+class _MissionUpload:
+    count: int
+    requester: tuple[int, int]
+    items: list[MissionItem] = field(default_factory=list)
+    requested_s: float = 0.0
+    rerequests: int = 0
+
+
+#: Stub seconds without the next item before it is requested again, and how often.
+MISSION_REREQUEST_S = 1.0
+MISSION_REREQUESTS = 5
+
+
+class FanoutTransport:
+    """Several transports as one: reads whatever arrives on any, writes to all of them.
+
+    Lets a ground station (e.g. pymavlink on UDP) talk to the stub while the runtime owns
+    the serial line, like a telemetry radio next to the companion's UART. The first
+    transport is the primary (its read waits, the others are polled).
+    """
+
+    def __init__(self, transports: Sequence[Transport]) -> None:
+        if not transports:
+            raise ValueError("FanoutTransport needs at least one transport")
+        self.transports = list(transports)
+
+    @property
+    def description(self) -> str:
+        return "+".join(t.description for t in self.transports)
+
+    @property
+    def is_open(self) -> bool:
+        return any(t.is_open for t in self.transports)
+
+    def open(self) -> None:
+        for t in self.transports:
+            if not t.is_open:
+                with contextlib.suppress(OSError):
+                    t.open()
+
+    def close(self) -> None:
+        for t in self.transports:
+            t.close()
+
+    def read(self, timeout_s: float) -> bytes:
+        chunks = []
+        for t in self.transports[1:]:
+            if t.is_open:
+                with contextlib.suppress(TransportLost, OSError):
+                    chunks.append(t.read(0.0))
+        primary = self.transports[0]
+        if primary.is_open:
+            chunks.append(primary.read(0.0 if any(chunks) else timeout_s))
+        else:
+            time.sleep(min(timeout_s, 0.02))
+        return b"".join(chunks)
+
+    def write(self, data: bytes) -> bool:
+        ok = False
+        for t in self.transports:
+            if t.is_open:
+                with contextlib.suppress(TransportLost, OSError):
+                    ok = t.write(data) or ok
+        return ok
+
+
 @dataclass
 class _Override:
     pwm_us: int = 0  # 0: no override on this channel
@@ -294,6 +383,10 @@ class SitlStub:
         self._gcs_failsafe = False
         self._next_open_wall_s = 0.0
         self._next_tick_wall_s: float | None = None
+        self._mission: list[MissionItem] = []
+        self._mission_version = 0
+        self._upload: _MissionUpload | None = None
+        self._mission_reports: list[MissionReport] = []
 
     # --- read-only views ---------------------------------------------------------------
 
@@ -338,6 +431,31 @@ class SitlStub:
     def param(self, name: str) -> float:
         with self._lock:
             return self._params[name]
+
+    @property
+    def mission(self) -> list[MissionItem]:
+        """The stored mission (a copy)."""
+        with self._lock:
+            return list(self._mission)
+
+    @property
+    def mission_version(self) -> int:
+        """Incremented by every completed upload and every clear."""
+        with self._lock:
+            return self._mission_version
+
+    @property
+    def mission_reports(self) -> list[MissionReport]:
+        with self._lock:
+            return list(self._mission_reports)
+
+    def mission_reached(self, since_version: int = 0) -> list[int]:
+        """Sequence numbers of MISSION_ITEM_REACHED received, in order."""
+        return [
+            r.seq
+            for r in self.mission_reports
+            if r.kind == "reached" and r.mission_version >= since_version
+        ]
 
     def obstacle_positions(self) -> list[tuple[float, float]]:
         with self._lock:
@@ -462,6 +580,7 @@ class SitlStub:
         self.plant.step(thrust, dt)
         self._time_s += dt
         self._publish_due()
+        self._mission_upload_watch()
 
     def _rc_to_command(self, pwm_us: int, dead_zone_us: float) -> float:
         """RC PWM -> normalised command with ArduPilot's dead zone about trim (neutral)."""
@@ -705,6 +824,13 @@ class SitlStub:
             "RC_CHANNELS_OVERRIDE": self._on_rc_override,
             "REQUEST_DATA_STREAM": self._on_request_data_stream,
             "MISSION_REQUEST_LIST": self._on_mission_request_list,
+            "MISSION_COUNT": self._on_mission_count,
+            "MISSION_ITEM_INT": self._on_mission_item_int,
+            "MISSION_REQUEST_INT": self._on_mission_request,
+            "MISSION_REQUEST": self._on_mission_request,
+            "MISSION_CLEAR_ALL": self._on_mission_clear_all,
+            "MISSION_CURRENT": self._on_mission_progress,
+            "MISSION_ITEM_REACHED": self._on_mission_progress,
         }.get(msg_type)
         if handler is not None:
             handler(msg)
@@ -899,11 +1025,110 @@ class SitlStub:
 
     def _on_mission_request_list(self, msg: Message) -> None:
         if self._for_us(msg.target_system):
+            count = len(self._mission) if msg.mission_type == MISSION_TYPE_MISSION else 0
             self._send(
                 _MSG.MAVLink_mission_count_message(
-                    msg.get_srcSystem(), msg.get_srcComponent(), 0, msg.mission_type
+                    msg.get_srcSystem(), msg.get_srcComponent(), count, msg.mission_type
                 )
             )
+
+    def _mission_ack(self, target: tuple[int, int], result: int, mission_type: int) -> None:
+        self._send(_MSG.MAVLink_mission_ack_message(target[0], target[1], result, mission_type))
+
+    def _request_item(self, up: _MissionUpload) -> None:
+        up.requested_s = self._time_s
+        self._send(
+            _MSG.MAVLink_mission_request_int_message(
+                up.requester[0], up.requester[1], len(up.items), MISSION_TYPE_MISSION
+            )
+        )
+
+    def _on_mission_count(self, msg: Message) -> None:
+        if not self._for_us(msg.target_system):
+            return
+        requester = (msg.get_srcSystem(), msg.get_srcComponent())
+        if msg.mission_type != MISSION_TYPE_MISSION:
+            self._mission_ack(requester, int(_MSG.MAV_MISSION_UNSUPPORTED), msg.mission_type)
+            return
+        if msg.count == 0:
+            self._upload = None
+            self._mission = []
+            self._mission_version += 1
+            self._mission_ack(requester, int(_MSG.MAV_MISSION_ACCEPTED), msg.mission_type)
+            return
+        self._upload = _MissionUpload(int(msg.count), requester)  # a new count restarts
+        self._request_item(self._upload)
+
+    def _on_mission_item_int(self, msg: Message) -> None:
+        up = self._upload
+        if up is None or not self._for_us(msg.target_system):
+            return
+        if (msg.get_srcSystem(), msg.get_srcComponent()) != up.requester:
+            return
+        if msg.seq != len(up.items):
+            return  # a duplicate or out of order: the re-request asks again
+        up.items.append(MissionItem.from_message(msg))
+        up.rerequests = 0
+        if len(up.items) < up.count:
+            self._request_item(up)
+            return
+        self._mission = up.items
+        self._mission_version += 1
+        self._upload = None
+        log.info("stub: mission of %d items stored (v%d)", up.count, self._mission_version)
+        self._mission_ack(up.requester, int(_MSG.MAV_MISSION_ACCEPTED), MISSION_TYPE_MISSION)
+
+    def _mission_upload_watch(self) -> None:
+        up = self._upload
+        if up is None or self._time_s - up.requested_s < MISSION_REREQUEST_S:
+            return
+        if up.rerequests >= MISSION_REREQUESTS:
+            log.warning("stub: mission upload abandoned at item %d", len(up.items))
+            self._mission_ack(
+                up.requester, int(_MSG.MAV_MISSION_OPERATION_CANCELLED), MISSION_TYPE_MISSION
+            )
+            self._upload = None
+            return
+        up.rerequests += 1
+        self._request_item(up)
+
+    def _on_mission_request(self, msg: Message) -> None:
+        if not self._for_us(msg.target_system):
+            return
+        requester = (msg.get_srcSystem(), msg.get_srcComponent())
+        if msg.mission_type != MISSION_TYPE_MISSION or not 0 <= msg.seq < len(self._mission):
+            self._mission_ack(requester, int(_MSG.MAV_MISSION_INVALID_SEQUENCE), msg.mission_type)
+            return
+        # MISSION_REQUEST (legacy) is answered with MISSION_ITEM_INT too (ArduPilot: ITEM).
+        self._send(self._mission[msg.seq].to_message(*requester))
+
+    def _on_mission_clear_all(self, msg: Message) -> None:
+        if not self._for_us(msg.target_system):
+            return
+        requester = (msg.get_srcSystem(), msg.get_srcComponent())
+        if msg.mission_type == MISSION_TYPE_MISSION:
+            self._mission = []
+            self._upload = None
+            self._mission_version += 1
+        self._mission_ack(requester, int(_MSG.MAV_MISSION_ACCEPTED), msg.mission_type)
+
+    def _on_mission_progress(self, msg: Message) -> None:
+        if msg.get_srcSystem() == self.system_id:
+            return
+        kind = "current" if msg.get_type() == "MISSION_CURRENT" else "reached"
+        self._mission_reports.append(
+            MissionReport(
+                kind, int(msg.seq), self._time_s, msg.get_srcSystem(), self._mission_version
+            )
+        )
+        if kind == "current":
+            self._send(
+                _MSG.MAVLink_mission_current_message(
+                    msg.seq, msg.total, msg.mission_state, msg.mission_mode
+                )
+            )
+        else:
+            self._send(_MSG.MAVLink_mission_item_reached_message(msg.seq))
 
 
 def _cm_s(velocity_m_s: float) -> int:

@@ -35,6 +35,14 @@ file (profile, signing key, tlog, log) are relative to the config file's directo
     y = 40.0
     yaw_deg = 270.0                  # optional (ENU), tolerances as in scenario files
     # [[mission.waypoints]] x, y (or latitude_deg, longitude_deg), speed: instead of [goal]
+    # source = "local"               # the default: [mission.goal] / [[mission.waypoints]]
+    # source = "vehicle"             # the control unit's mission (MAVLink mission protocol)
+    # poll_period_s = 5.0            #   re-download this often; a changed mission restarts
+    # skip_home = true               #   item 0 is ArduPilot's home, not a waypoint
+    # acceptance_radius_m = 2.0      #   when a waypoint's param2 is 0
+    # item_timeout_s = 1.0           #   per answer; retries = 3 resends
+    # source = "plan"                # a QGroundControl .plan file (no home item):
+    # plan_file = "survey.plan"      #   relative to this file
 
     [controller]                     # as in scenario files (runtime/controller.py)
     [safety]
@@ -68,6 +76,7 @@ from typing import Any
 
 from seadrone.firmware_bridge.codec import SigningKeyError, load_signing_key
 from seadrone.firmware_bridge.link import LinkSettings
+from seadrone.firmware_bridge.mission import MAV_CMD_NAV_WAYPOINT, MissionItem, load_plan
 from seadrone.firmware_bridge.settings import SettingsError, Table, load_toml
 from seadrone.firmware_bridge.telemetry import GeodeticOrigin, geodetic_to_enu_m
 from seadrone.firmware_bridge.transport import Endpoint
@@ -88,6 +97,8 @@ from .state_filter import PositionFilterConfig
 #: Modes in which ArduPilot Rover passes RC1/RC3 straight to the thrusters (two paddles).
 #: Every other mode steers by itself, so our thrust would not be thrust.
 SUPPORTED_MODES: dict[str, int] = {"MANUAL": 0}
+#: ``[mission] source``: the config's own points, the vehicle's mission, a .plan file.
+MISSION_SOURCES = ("local", "vehicle", "plan")
 LOG_LEVELS = ("debug", "info", "warning", "error")
 
 
@@ -119,6 +130,15 @@ class Mission:
     goal_yaw_rad: float | None = None
     position_tolerance_m: float = DEFAULT_POSITION_TOLERANCE_M
     heading_tolerance_deg: float = DEFAULT_HEADING_TOLERANCE_DEG
+    # source "vehicle" / "plan": the points come from mission items instead (``points`` empty)
+    source: str = "local"
+    plan_file: str | None = None
+    plan_items: tuple[MissionItem, ...] = ()
+    poll_period_s: float = 5.0
+    skip_home: bool = True
+    acceptance_radius_m: float = 2.0
+    item_timeout_s: float = 1.0
+    retries: int = 3
 
 
 @dataclass(frozen=True)
@@ -190,6 +210,16 @@ class RuntimeConfig:
         for p in self.mission.points:
             x_m, y_m = p.enu_m(origin)
             waypoints.append(Waypoint(x_m, y_m, p.speed_m_s))
+        return self.route_scenario(start_state, waypoints)
+
+    def route_scenario(
+        self,
+        start_state: tuple[float, float, float, float, float, float],
+        waypoints: list[Waypoint],
+    ) -> Scenario:
+        """A route of ENU waypoints (the last is the goal) from where the boat is now."""
+        if not waypoints:
+            raise ValueError("a route needs at least one waypoint")
         goal = Pose(waypoints[-1].x_m, waypoints[-1].y_m, self.mission.goal_yaw_rad)
         return Scenario(
             name=self.name,
@@ -289,7 +319,50 @@ def _point(t: Table, geodetic_allowed: bool) -> MissionPoint:
     return MissionPoint(x_m=t.number("x"), y_m=t.number("y"), speed_m_s=speed)
 
 
-def _mission(t: Table) -> Mission:
+def _mission_items(t: Table, base: Path, source: str) -> Mission:
+    for key in ("goal", "waypoints"):
+        if t.has(key):
+            raise t.error(key, f"not used with source = {source!r} (the points come from it)")
+    d = Mission(())
+    acceptance = t.number("acceptance_radius_m", d.acceptance_radius_m, positive=True)
+    tol_pos = t.number("position_tolerance_m", d.position_tolerance_m, positive=True)
+    if source == "plan":
+        plan_file = _path(base, t.string("plan_file"))
+        assert plan_file is not None
+        try:
+            items = load_plan(plan_file)
+        except SettingsError as e:
+            raise t.error("plan_file", str(e)) from None
+        if not any(it.command == MAV_CMD_NAV_WAYPOINT for it in items):
+            raise t.error("plan_file", f"{plan_file}: no waypoint (MAV_CMD_NAV_WAYPOINT) in it")
+        t.finish()
+        return Mission(
+            (),
+            source=source,
+            plan_file=plan_file,
+            plan_items=tuple(items),
+            skip_home=False,
+            acceptance_radius_m=acceptance,
+            position_tolerance_m=tol_pos,
+        )
+    mission = Mission(
+        (),
+        source=source,
+        poll_period_s=t.number("poll_period_s", d.poll_period_s, minimum=0.5),
+        skip_home=t.boolean("skip_home", d.skip_home),
+        acceptance_radius_m=acceptance,
+        item_timeout_s=t.number("item_timeout_s", d.item_timeout_s, positive=True, maximum=10.0),
+        retries=t.integer("retries", d.retries, minimum=0, maximum=20),
+        position_tolerance_m=tol_pos,
+    )
+    t.finish()
+    return mission
+
+
+def _mission(t: Table, base: Path) -> Mission:
+    source = t.string("source", "local", choices=MISSION_SOURCES)
+    if source != "local":
+        return _mission_items(t, base, source)
     has_goal = t.has("goal")
     wps = t.tables("waypoints")
     if has_goal and wps:
@@ -381,7 +454,7 @@ def parse_runtime_config(data: dict[str, Any], source: str | Path) -> RuntimeCon
     link = _link(t.table("link", required=True), base)
     vehicle = _vehicle(t.table("vehicle"), base, p)
     origin = _origin(t.table("origin", required=True))
-    mission = _mission(t.table("mission", required=True))
+    mission = _mission(t.table("mission", required=True), base)
     controller_data = t.raw("controller") or {}
     controller = parse_controller_config(controller_data, p)
     safety = _safety(t.table("safety"))

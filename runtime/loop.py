@@ -26,6 +26,19 @@ thread (message rates, parameter check and, with ``--sim-arm`` only, arming and 
 after each (re)connection: these wait for COMMAND_ACKs and must not stall the loop), and the
 loop in the main thread, where SIGINT/SIGTERM set the stop event.
 
+Missions (``[mission] source``). ``local``: the config's points. ``plan``: a QGroundControl
+``.plan`` read at start. ``vehicle``: a :class:`MissionFeed` thread downloads the control
+unit's mission (MISSION_REQUEST_LIST → COUNT → REQUEST_INT per item → ACK) once the vehicle
+is there and then every ``poll_period_s``, at once too when a MISSION_ACK from the vehicle
+to someone else (a ground station finishing an upload) is seen; a mission whose items
+differ from the last one is a new version, and the loop then rebuilds the route from where
+the boat is. Until there is a mission with a waypoint, neutral thrust goes out (reason
+``link_lost``, detail "no mission"). With ``vehicle``, progress goes back on the link:
+MISSION_CURRENT (the target item, on change and at 1 Hz) and MISSION_ITEM_REACHED for every
+item in order (a waypoint when the boat is within its acceptance radius or has passed it
+along the route; other items when the leg after them starts). Events: ``mission``,
+``mission_item``.
+
 Logging: JSON lines through :mod:`logging` (:class:`JsonLinesFormatter`). One ``step`` record
 per period at DEBUG, events at INFO/WARNING (``start``, ``link``, ``vehicle``,
 ``vehicle_setup``, ``sim_arm``, ``engaged``, ``neutral``, ``resumed``, ``solver``,
@@ -61,12 +74,21 @@ from seadrone.firmware_bridge.actuators import (
     NeutralReason,
     ThrustCommander,
 )
+from seadrone.firmware_bridge.codec import Message
 from seadrone.firmware_bridge.link import (
     CommandRefused,
     Link,
     LinkDownError,
     LinkError,
     VehicleStatus,
+)
+from seadrone.firmware_bridge.mission import (
+    MissionClient,
+    MissionItem,
+    MissionProgress,
+    MissionRoute,
+    MissionSettings,
+    mission_route,
 )
 from seadrone.firmware_bridge.telemetry import (
     DEFAULT_MESSAGE_RATES_HZ,
@@ -80,7 +102,7 @@ from seadrone.firmware_bridge.telemetry import (
 from .config import RuntimeConfig
 from .controller import Controller, Vessel
 from .metrics import percentiles_ms, within_goal
-from .scenario import Scenario
+from .scenario import Scenario, Waypoint
 from .solver import STATUS_FALLBACK_NEUTRAL, STATUS_SOLVED, MpcSolver, Plan
 from .state_filter import PositionFilter
 from .tracks import EnuObservation, Tracker, TrackerConfig
@@ -314,6 +336,101 @@ class VehicleSession:
             emit(logging.INFO, "sim_arm", "simulation: mode set and armed", mode=wanted)
 
 
+# --- missions from the vehicle ----------------------------------------------------------------
+
+
+class MissionFeed:
+    """Keeps the vehicle's mission: downloads in its own thread (never in the loop).
+
+    ``snapshot()`` -> ``(version, items)``: version 0 until the first download, then +1 for
+    every download whose items differ from the previous one.
+    """
+
+    def __init__(self, link: Link, config: RuntimeConfig) -> None:
+        m = config.mission
+        self.link = link
+        self.poll_period_s = m.poll_period_s
+        self.client = MissionClient(link, MissionSettings(m.item_timeout_s, m.retries))
+        self._lock = threading.Lock()
+        self._items: tuple[MissionItem, ...] = ()
+        self._version = 0
+        self._stop = threading.Event()
+        self._poke = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._remove_listener: Callable[[], None] | None = None
+        self.downloads = 0
+        self.failures = 0
+
+    def snapshot(self) -> tuple[int, tuple[MissionItem, ...]]:
+        with self._lock:
+            return self._version, self._items
+
+    def start(self) -> MissionFeed:
+        self._remove_listener = self.link.add_listener(self._on_message)
+        self._thread = threading.Thread(target=self._run, name="mission-feed", daemon=True)
+        self._thread.start()
+        return self
+
+    def stop(self) -> None:
+        self._stop.set()
+        self._poke.set()
+        if self._remove_listener is not None:
+            self._remove_listener()
+        if self._thread is not None:
+            self._thread.join(timeout=5.0)
+            self._thread = None
+
+    def _on_message(self, msg: Message, _received_s: float) -> None:
+        # A ground station's upload ends with the vehicle's MISSION_ACK to it: look now.
+        if (
+            msg.get_type() == "MISSION_ACK"
+            and msg.target_system != self.link.settings.source_system
+        ):
+            self._poke.set()
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            if not self.link.vehicle().alive:
+                self._stop.wait(0.2)
+                continue
+            self._poke.clear()
+            try:
+                items = tuple(self.client.download())
+            except (LinkError, OSError) as e:
+                self.failures += 1
+                emit(logging.WARNING, "mission", f"mission download failed: {e}", ok=False)
+                self._stop.wait(1.0)
+                continue
+            self.downloads += 1
+            with self._lock:
+                changed = self._version == 0 or items != self._items
+                if changed:
+                    self._items = items
+                    self._version += 1
+                version = self._version
+            if changed:
+                emit(
+                    logging.INFO,
+                    "mission",
+                    f"vehicle mission v{version}: {len(items)} items",
+                    ok=True,
+                    version=version,
+                    items=len(items),
+                )
+            self._poke.wait(self.poll_period_s)
+
+
+@dataclass
+class _ActiveMission:
+    """The route being flown for a vehicle/plan mission and how far along it is."""
+
+    version: int
+    route: MissionRoute
+    cum_m: list[float]  # arc length from the start to each waypoint
+    progress: MissionProgress | None  # None: nothing reported (plan files)
+    target: int = 0
+
+
 # --- obstacles -------------------------------------------------------------------------
 
 
@@ -376,8 +493,13 @@ class ControlLoop:
         telemetry: Telemetry,
         session: VehicleSession,
         notifier: ServiceNotifier | None = None,
+        mission_feed: MissionFeed | None = None,
     ) -> None:
         self.config = config
+        self.mission_feed = mission_feed
+        self.active_mission: _ActiveMission | None = None
+        self._route_cache: tuple[int, MissionRoute] | None = None
+        self.missions_flown = 0
         self.solver = solver
         self.link = link
         self.telemetry = telemetry
@@ -549,6 +671,8 @@ class ControlLoop:
         except StaleTelemetry as e:
             self._send_neutral(NeutralReason.STALE_TELEMETRY, str(e), record)
             return
+        if self._mission_unavailable(record):
+            return
         controller = self._engage(state, now_s)
         x = state.as_array()
         raw_xy = (float(x[0]), float(x[1]))
@@ -587,17 +711,119 @@ class ControlLoop:
         self.stats.latency_ms.append(latency_ms)
         record.update(pwm_us=[pwm.port_us, pwm.starboard_us], latency_ms=round(latency_ms, 3))
         self._note_goal(controller, x)
+        self._note_mission(controller, x, now_s)
 
     def _position_received_s(self, state: VesselState, now_s: float) -> float:
         age_s = self.telemetry.age_s(_GPI, now_s)
         return now_s - age_s if math.isfinite(age_s) else state.received_s
+
+    # --- missions as items (vehicle, plan) ------------------------------------------------
+
+    def _mission_items(self) -> tuple[int, tuple[MissionItem, ...]] | None:
+        """(version, items) for item missions; None for a local mission."""
+        m = self.config.mission
+        if m.source == "plan":
+            return 1, m.plan_items
+        if m.source == "vehicle" and self.mission_feed is not None:
+            return self.mission_feed.snapshot()
+        return None
+
+    def _route(self, version: int, items: tuple[MissionItem, ...]) -> MissionRoute:
+        """The items as a route at the telemetry's origin (cached per version)."""
+        cached = self._route_cache
+        if cached is not None and cached[0] == version:
+            return cached[1]
+        origin = self.telemetry.origin
+        assert origin is not None  # a fresh state implies an origin
+        m = self.config.mission
+        route = mission_route(items, origin, m.skip_home, m.acceptance_radius_m)
+        self._route_cache = (version, route)
+        return route
+
+    def _mission_unavailable(self, record: dict[str, Any]) -> bool:
+        """True (neutral sent) while an item mission has no waypoint to fly; a new version
+        drops the current route so that :meth:`_engage` builds it from here."""
+        got = self._mission_items()
+        if got is None:
+            return False
+        version, items = got
+        active = self.active_mission
+        if active is not None and active.version != version:
+            emit(
+                logging.INFO,
+                "mission",
+                f"mission changed (v{active.version} -> v{version}): route restarts here",
+                version=version,
+            )
+            self.controller = None
+            self.active_mission = None
+        if version == 0:
+            self._send_neutral(NeutralReason.LINK_LOST, "no mission from the vehicle yet", record)
+            return True
+        if not self._route(version, items).waypoints:
+            self._send_neutral(NeutralReason.LINK_LOST, "no mission: no waypoint in it", record)
+            return True
+        return False
+
+    def _start_item_mission(self, start: tuple[float, ...], now_s: float) -> Scenario:
+        got = self._mission_items()
+        assert got is not None
+        version, items = got
+        m = self.config.mission
+        route = self._route(version, items)
+        waypoints = [Waypoint(w.x_m, w.y_m, w.speed_m_s) for w in route.waypoints]
+        cum, prev, total = [], (start[0], start[1]), 0.0
+        for w in route.waypoints:
+            total += math.hypot(w.x_m - prev[0], w.y_m - prev[1])
+            cum.append(total)
+            prev = (w.x_m, w.y_m)
+        progress = MissionProgress(self.link, route) if m.source == "vehicle" else None
+        self.active_mission = _ActiveMission(version, route, cum, progress)
+        self.missions_flown += 1
+        if progress is not None:
+            progress.start(now_s)
+        emit(
+            logging.INFO,
+            "mission",
+            f"flying {m.source} mission v{version}: {len(route.waypoints)} waypoints",
+            version=version,
+            source=m.source,
+            waypoints=[w.seq for w in route.waypoints],
+            ignored=list(route.ignored),
+        )
+        return self.config.route_scenario(start, waypoints)  # type: ignore[arg-type]
+
+    def _note_mission(self, controller: Controller, x: np.ndarray, now_s: float) -> None:
+        a = self.active_mission
+        if a is None:
+            return
+        wps = a.route.waypoints
+        reached = a.target - 1
+        along_m = controller.guidance.progress(float(x[0]), float(x[1])).along_m
+        for i in range(a.target, len(wps)):
+            w = wps[i]
+            near = math.hypot(float(x[0]) - w.x_m, float(x[1]) - w.y_m) <= w.acceptance_radius_m
+            passed = i < len(wps) - 1 and along_m >= a.cum_m[i] - w.acceptance_radius_m
+            if near or passed:
+                reached = i
+        if reached >= a.target:
+            for i in range(a.target, reached + 1):
+                emit(logging.INFO, "mission_item", "waypoint reached", seq=wps[i].seq, index=i)
+            a.target = reached + 1
+            if a.progress is not None:
+                a.progress.waypoint_reached(reached, now_s)
+        if a.progress is not None:
+            a.progress.tick(now_s)
 
     def _engage(self, state: VesselState, now_s: float) -> Controller:
         if self.controller is None:
             origin = self.telemetry.origin
             assert origin is not None  # a fresh state implies an origin
             start = tuple(float(v) for v in state.as_array())
-            self.scenario = self.config.mission_scenario(start, origin)  # type: ignore[arg-type]
+            if self._mission_items() is not None:
+                self.scenario = self._start_item_mission(start, now_s)
+            else:
+                self.scenario = self.config.mission_scenario(start, origin)  # type: ignore[arg-type]
             self.solver.reset()
             self.controller = Controller.for_scenario(
                 self.scenario, self.solver, self.config.controller
@@ -708,6 +934,25 @@ class ControlLoop:
             released=released,
         )
 
+    def _mission_summary(self) -> dict[str, Any]:
+        a = self.active_mission
+        out: dict[str, Any] = {
+            "source": self.config.mission.source,
+            "routes_started": self.missions_flown,
+        }
+        if a is not None:
+            out.update(
+                version=a.version,
+                waypoints_reached=a.target,
+                waypoints=len(a.route.waypoints),
+                items_reported=list(a.progress.reached) if a.progress is not None else [],
+            )
+        if self.mission_feed is not None:
+            out.update(
+                downloads=self.mission_feed.downloads, download_failures=self.mission_feed.failures
+            )
+        return out
+
     def summary(self, exit_reason: str) -> dict[str, Any]:
         s = self.stats
         ls = self.link.stats()
@@ -731,6 +976,7 @@ class ControlLoop:
             "neutral_steps": dict(s.neutral_steps),
             "link_down_steps": s.link_down_steps,
             "vehicle_setups": self.session.setups,
+            "mission": self._mission_summary(),
             "link": {
                 "transport_opens": ls.transport_opens,
                 "transport_losses": ls.transport_losses,
@@ -794,7 +1040,8 @@ def run_runtime(
         )
         link.add_listener(telemetry.update)
         session = VehicleSession(link, config, sim_arm)
-        loop = ControlLoop(config, solver, link, telemetry, session)
+        feed = MissionFeed(link, config) if config.mission.source == "vehicle" else None
+        loop = ControlLoop(config, solver, link, telemetry, session, mission_feed=feed)
         emit(
             logging.INFO,
             "start",
@@ -812,6 +1059,8 @@ def run_runtime(
         try:
             link.open()
             session.start()
+            if feed is not None:
+                feed.start()
             try:
                 loop.run(request.event)
             except BaseException as e:
@@ -820,6 +1069,8 @@ def run_runtime(
             reason = request.reason or "stop requested"
             loop.shutdown(reason)
         finally:
+            if feed is not None:
+                feed.stop()
             session.stop()
             link.close()
             for sig, old in previous.items():
@@ -835,6 +1086,7 @@ __all__ = [
     "ControlLoop",
     "JsonLinesFormatter",
     "LoopStats",
+    "MissionFeed",
     "ServiceNotifier",
     "Traffic",
     "VehicleSession",
