@@ -45,8 +45,26 @@ class Waypoint:
 
 
 @dataclass(frozen=True)
+class Maneuver:
+    """A scripted change of an obstacle's velocity at ``at_s`` (instantaneous, then constant).
+
+    It stands in for another vessel's own avoiding action (e.g. the give-way vessel of a
+    crossing that alters course); ``None`` keeps that part of the velocity unchanged.
+    """
+
+    at_s: float
+    yaw_rad: float | None = None  # new direction of motion, ENU
+    speed_m_s: float | None = None
+
+
+@dataclass(frozen=True)
 class ObstacleSpec:
-    """A vessel or object moving at constant velocity from (x, y) at t = 0."""
+    """A vessel or object moving at constant velocity from (x, y) at t = 0.
+
+    With a ``maneuver`` the velocity is piecewise constant: the initial one until
+    ``maneuver.at_s``, the new one after. ``velocity_enu_m_s`` is always the initial velocity
+    (what the encounter is judged from); ``velocity_at(t)`` is the velocity at time t.
+    """
 
     x_m: float
     y_m: float
@@ -54,14 +72,31 @@ class ObstacleSpec:
     speed_m_s: float
     yaw_rad: float  # direction of motion, ENU
     name: str = ""
+    maneuver: Maneuver | None = None
 
     @property
     def velocity_enu_m_s(self) -> tuple[float, float]:
         return self.speed_m_s * math.cos(self.yaw_rad), self.speed_m_s * math.sin(self.yaw_rad)
 
+    def _after_maneuver(self) -> tuple[float, float]:
+        m = self.maneuver
+        assert m is not None
+        speed = self.speed_m_s if m.speed_m_s is None else m.speed_m_s
+        yaw = self.yaw_rad if m.yaw_rad is None else m.yaw_rad
+        return speed * math.cos(yaw), speed * math.sin(yaw)
+
+    def velocity_at(self, t_s: float) -> tuple[float, float]:
+        if self.maneuver is None or t_s < self.maneuver.at_s:
+            return self.velocity_enu_m_s
+        return self._after_maneuver()
+
     def position_at(self, t_s: float) -> tuple[float, float]:
         vx, vy = self.velocity_enu_m_s
-        return self.x_m + vx * t_s, self.y_m + vy * t_s
+        if self.maneuver is None or t_s <= self.maneuver.at_s:
+            return self.x_m + vx * t_s, self.y_m + vy * t_s
+        t_m = self.maneuver.at_s
+        wx, wy = self._after_maneuver()
+        return self.x_m + vx * t_m + wx * (t_s - t_m), self.y_m + vy * t_m + wy * (t_s - t_m)
 
 
 @dataclass(frozen=True)
@@ -102,6 +137,37 @@ def _direction(t: Table, what: str) -> float:
     if what == "required":
         raise t.error("course_deg", "missing (or give yaw_deg)")
     return 0.0
+
+
+_MANEUVER_KEYS = ("maneuver_course_deg", "maneuver_yaw_deg", "maneuver_speed")
+
+
+def _maneuver(t: Table) -> Maneuver | None:
+    """The optional scripted velocity change of an obstacle (``maneuver_*`` keys)."""
+    if not t.has("maneuver_at_s"):
+        for k in _MANEUVER_KEYS:
+            if t.has(k):
+                raise t.error(k, "needs maneuver_at_s")
+        t.raw("maneuver_at_s")
+        return None
+    at_s = t.number("maneuver_at_s", minimum=0.0)
+    if t.has("maneuver_course_deg") and t.has("maneuver_yaw_deg"):
+        raise t.error(
+            "maneuver_course_deg", "give maneuver_course_deg or maneuver_yaw_deg, not both"
+        )
+    yaw: float | None = None
+    if t.has("maneuver_course_deg"):
+        yaw = course_deg_to_yaw_rad(t.number("maneuver_course_deg"))
+    elif t.has("maneuver_yaw_deg"):
+        yaw = math.radians(t.number("maneuver_yaw_deg"))
+    t.raw("maneuver_course_deg")
+    t.raw("maneuver_yaw_deg")
+    speed = t.optional_number("maneuver_speed", minimum=0.0)
+    if yaw is None and speed is None:
+        raise t.error(
+            "maneuver_at_s", "give maneuver_course_deg, maneuver_yaw_deg or maneuver_speed"
+        )
+    return Maneuver(at_s, yaw, speed)
 
 
 def load_scenario(path: str | Path) -> Scenario:
@@ -172,6 +238,7 @@ def load_scenario(path: str | Path) -> Scenario:
                 speed_m_s=o.number("speed", 0.0, minimum=0.0),
                 yaw_rad=_direction(o, "optional"),
                 name=o.string("name", ""),
+                maneuver=_maneuver(o),
             )
         )
         o.finish()
