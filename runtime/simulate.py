@@ -40,7 +40,7 @@ def vessels_at(scenario: Scenario, t_s: float) -> list[Vessel]:
     out = []
     for o in scenario.obstacles:
         x, y = o.position_at(t_s)
-        vx, vy = o.velocity_enu_m_s
+        vx, vy = o.velocity_at(t_s)  # a scripted manoeuvre changes it
         out.append(Vessel(x, y, vx, vy, o.radius_m))
     return out
 

@@ -345,8 +345,10 @@ def build_parser() -> argparse.ArgumentParser:
     )
     h.set_defaults(func=cmd_hil)
     from seadrone.runtime.doctor import add_parser as add_doctor
+    from seadrone.runtime.montecarlo import add_parser as add_montecarlo
 
     add_doctor(sub)
+    add_montecarlo(sub)
     return ap
 
 
