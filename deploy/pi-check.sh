@@ -1,0 +1,306 @@
+#!/usr/bin/env bash
+# make pi-check: prove the runtime on arm64 without a Raspberry Pi.
+#
+#   deploy/pi-check.sh [SUITE...]            (default: bookworm trixie; run as root)
+#
+# For each Debian suite it keeps an arm64 root made with debootstrap (--foreign, then the
+# second stage under qemu-user-static through binfmt_misc), with the Pi's build and runtime
+# packages from Debian (coinor-libipopt-dev gcc pkg-config python3-venv python3-numpy
+# python3-cffi python3-serial python3-pytest: Debian's Python packages, so nothing is pip-built
+# under emulation). In it, every run:
+#   1. scripts/build-solver builds the solver library against that suite's own Ipopt
+#      (bookworm 3.11 through the compatibility header, trixie 3.14 without), CFLAGS_OPT=-O1;
+#   2. a fresh venv (--system-site-packages, so Debian's numpy/cffi) gets this repo's wheel
+#      (built on the host from the same tree `make deploy` ships) with --no-deps; casadi must
+#      not be importable there;
+#   3. the casadi-free runtime tests run (tests/runtime: solver binding, sd_notify, situation,
+#      tracks, scenario files);
+#   4. deploy/reference_solve.py solves the reference problem; its solution vector must equal
+#      the x86-64 one (this host, same source, same CFLAGS_OPT) to PI_CHECK_TOL (1e-6).
+#      The reference solves and the tests run with an ipopt.opt that lifts max_cpu_time (below).
+#
+# Settings (environment):
+#   PI_CHECK_CACHE   where the roots live between runs (default /var/cache/seadrone-pi-check)
+#   PI_CHECK_OUT     where results go (default out/pi-check in the repo)
+#   PI_CHECK_MIRROR  Debian mirror (default http://deb.debian.org/debian)
+#   PI_CHECK_SECURITY_MIRROR  (default http://deb.debian.org/debian-security)
+#   PI_CHECK_TOL     max abs difference allowed (default 1e-6)
+#   PI_CHECK_TESTS   pytest paths inside tests/ to run (default: the casadi-free runtime set)
+#   CFLAGS_OPT       compiler optimisation for both builds (default -O1)
+#   PY               host Python with numpy+cffi for the x86-64 baseline (default .venv/bin/python)
+# A root is rebuilt only when it is missing, half-made, or its package list changed;
+# `rm -rf "$PI_CHECK_CACHE/<suite>"` forces a fresh one.
+set -euo pipefail
+
+here=$(cd "$(dirname "$0")/.." && pwd)
+cache=${PI_CHECK_CACHE:-/var/cache/seadrone-pi-check}
+outdir=${PI_CHECK_OUT:-$here/out/pi-check}
+mirror=${PI_CHECK_MIRROR:-http://deb.debian.org/debian}
+security_mirror=${PI_CHECK_SECURITY_MIRROR:-http://deb.debian.org/debian-security}
+tol=${PI_CHECK_TOL:-1e-6}
+opt=${CFLAGS_OPT:--O1}
+py=${PY:-$here/.venv/bin/python}
+tests=${PI_CHECK_TESTS:-runtime/test_solver_binding.py runtime/test_sdnotify.py runtime/test_situation.py runtime/test_tracks.py runtime/test_scenario_files.py}
+root_packages="coinor-libipopt-dev gcc libc6-dev pkg-config python3 python3-venv python3-numpy python3-cffi python3-serial python3-pytest"
+host_packages="qemu-user-static binfmt-support debootstrap"
+if [ "$#" -gt 0 ]; then suites=("$@"); else suites=(bookworm trixie); fi
+
+say() { printf 'pi-check: %s\n' "$*"; }
+die() { printf 'pi-check: error: %s\n' "$*" >&2; exit 1; }
+now() { date +%s.%N; }
+since() { awk -v a="$1" -v b="$(now)" 'BEGIN { printf "%.0f", b - a }'; }
+
+[ "$(id -u)" = 0 ] || die "needs root (debootstrap, chroot, mount); run: sudo make pi-check"
+[ "$(uname -m)" = x86_64 ] || die "the x86-64 baseline must come from an x86-64 host (this is $(uname -m))"
+[ -x "$py" ] || die "$py not found: run 'make setup' (or set PY to a Python with numpy and cffi)"
+"$py" -c "import numpy, cffi" 2>/dev/null || die "$py lacks numpy/cffi: run 'make setup'"
+for s in "${suites[@]}"; do
+  case "$s" in bookworm | trixie | sid | forky) ;; *) die "unknown suite '$s' (bookworm, trixie)" ;; esac
+done
+
+# ---- mounts: everything mounted is recorded and unmounted on any exit ----------------------
+mounts=()
+work=""
+cleanup() {
+  local i
+  for ((i = ${#mounts[@]} - 1; i >= 0; i--)); do
+    umount "${mounts[i]}" 2>/dev/null || umount -l "${mounts[i]}" 2>/dev/null ||
+      echo "pi-check: warning: could not unmount ${mounts[i]}" >&2
+  done
+  mounts=()
+  if [ -n "$work" ]; then rm -rf "$work"; fi
+}
+trap cleanup EXIT
+trap 'exit 130' INT TERM
+
+mount_root() { # ROOT: /proc and /dev (and /dev/pts) inside the root
+  local root=$1 m
+  for m in proc dev dev/pts; do
+    mkdir -p "$root/$m"
+    if mountpoint -q "$root/$m"; then umount -l "$root/$m"; fi # left over from a killed run
+  done
+  mount -t proc proc "$root/proc" && mounts+=("$root/proc")
+  mount --bind /dev "$root/dev" && mounts+=("$root/dev")
+  mount --bind /dev/pts "$root/dev/pts" && mounts+=("$root/dev/pts")
+}
+umount_root() {
+  local keep=() m
+  for m in "${mounts[@]}"; do
+    case "$m" in "$1"/*) ;; *) keep+=("$m") ;; esac
+  done
+  local i
+  for ((i = ${#mounts[@]} - 1; i >= 0; i--)); do
+    case "${mounts[i]}" in
+      "$1"/*) umount "${mounts[i]}" 2>/dev/null || umount -l "${mounts[i]}" ;;
+    esac
+  done
+  mounts=("${keep[@]+"${keep[@]}"}")
+}
+in_root() { # ROOT CMD...: run in the arm64 root with a clean environment
+  local root=$1
+  shift
+  chroot "$root" /usr/bin/env -i PATH=/usr/local/sbin:/usr/local/bin:/usr/sbin:/usr/bin:/sbin:/bin \
+    HOME=/root LANG=C.UTF-8 DEBIAN_FRONTEND=noninteractive "$@"
+}
+
+# ---- host set-up ----------------------------------------------------------------------------
+missing=$(for p in $host_packages; do dpkg -s "$p" >/dev/null 2>&1 || echo "$p"; done)
+if [ -n "$missing" ]; then
+  say "installing host packages:" $missing
+  apt-get update -qq
+  # shellcheck disable=SC2086
+  DEBIAN_FRONTEND=noninteractive apt-get install -y -qq $missing >/dev/null
+fi
+if [ ! -e /proc/sys/fs/binfmt_misc/register ]; then
+  mount -t binfmt_misc binfmt_misc /proc/sys/fs/binfmt_misc ||
+    die "cannot mount binfmt_misc (a container without it cannot run arm64 binaries)"
+fi
+if [ ! -e /proc/sys/fs/binfmt_misc/qemu-aarch64 ]; then
+  update-binfmts --enable qemu-aarch64 2>/dev/null || systemctl restart systemd-binfmt 2>/dev/null || true
+fi
+grep -q '^enabled' /proc/sys/fs/binfmt_misc/qemu-aarch64 2>/dev/null ||
+  die "binfmt_misc has no enabled qemu-aarch64 entry (try: update-binfmts --enable qemu-aarch64)"
+qemu=$(command -v qemu-aarch64-static) || die "qemu-aarch64-static not found"
+
+# ---- the payload (what make deploy ships), its wheel, and the x86-64 baseline --------------
+work=$(mktemp -d /tmp/seadrone-pi-check.XXXXXX)
+mkdir -p "$outdir" "$work/src" "$work/wheel"
+t0=$(now)
+payload_hash=$("$here/deploy/payload.sh" "$work/payload.tar.gz")
+tar -xzf "$work/payload.tar.gz" -C "$work/src"
+say "payload $payload_hash; building the wheel on the host"
+"$py" -m pip wheel -q --disable-pip-version-check --no-deps -w "$work/wheel" "$work/src" >"$work/wheel.log" 2>&1 ||
+  { cat "$work/wheel.log" >&2; die "building the wheel failed"; }
+wheel=$(ls "$work/wheel"/seadrone_mpc-*.whl) || die "no wheel was built"
+say "x86-64 baseline: build-solver $opt against the host Ipopt, reference solve"
+CFLAGS_OPT=$opt "$work/src/scripts/build-solver" "$work/x86_64.so" >"$work/x86_64-build.log" 2>&1 ||
+  { cat "$work/x86_64-build.log" >&2; die "x86-64 build failed"; }
+# The generated solver has Ipopt's max_cpu_time 0.5 s frozen in. Under qemu-user a cold solve of
+# the reference problem takes seconds (emulation is 50-100x slower than this host), so the limit,
+# a property of the machine's speed and not of the answer, would stop Ipopt early. Ipopt reads
+# ipopt.opt from the working directory at every solve and its values win over the programmed
+# ones, so the reference solves (arm64 and the x86-64 baseline alike) and the pytest run in the
+# root work in folders whose ipopt.opt lifts that one limit; every other option is the generated
+# one. (Without it, trixie's first cold solve in test_solver_binding hit the limit under qemu.)
+mkdir -p "$work/ref"
+printf 'max_cpu_time 1e4\n' >"$work/ref/ipopt.opt"
+# The baseline imports the wheel (the payload), not this checkout, which may change meanwhile.
+"$py" -m pip install -q --disable-pip-version-check --no-deps --no-index --target "$work/site" "$wheel" >/dev/null ||
+  die "cannot unpack the wheel for the x86-64 baseline"
+(cd "$work/ref" && PYTHONPATH="$work/site" "$py" "$work/src/deploy/reference_solve.py" --library "$work/x86_64.so") >"$outdir/x86_64.json" ||
+  die "x86-64 reference solve failed"
+say "host side ready in $(since "$t0") s"
+
+# ---- one suite ------------------------------------------------------------------------------
+ensure_root() { # SUITE ROOT -> prints "cached" or "new"
+  local suite=$1 root=$2 stamp want
+  stamp=$root/.seadrone-pi-check
+  want="packages: $root_packages"
+  if [ -f "$stamp/ready" ] && [ "$(cat "$stamp/ready")" = "$want" ]; then
+    return 0
+  fi
+  if [ ! -f "$stamp/stage2" ]; then
+    if [ -e "$root" ]; then
+      say "$suite: removing an unfinished root"
+      local m
+      for m in dev/pts dev proc sys; do
+        if mountpoint -q "$root/$m"; then umount -l "$root/$m"; fi
+      done
+      rm -rf --one-file-system "$root"
+    fi
+    say "$suite: debootstrap --arch=arm64 --foreign (first stage, downloads ~100 MB)"
+    mkdir -p "$root"
+    debootstrap --arch=arm64 --foreign --variant=minbase "$suite" "$root" "$mirror" \
+      >"$root.debootstrap.log" 2>&1 || { tail -20 "$root.debootstrap.log" >&2; die "$suite: debootstrap first stage failed (log: $root.debootstrap.log)"; }
+    cp "$qemu" "$root/usr/bin/"
+    say "$suite: debootstrap second stage under qemu-aarch64"
+    chroot "$root" /debootstrap/debootstrap --second-stage >>"$root.debootstrap.log" 2>&1 ||
+      { tail -20 "$root.debootstrap.log" >&2; die "$suite: second stage failed (log: $root.debootstrap.log)"; }
+    mkdir -p "$stamp"
+    touch "$stamp/stage2"
+  fi
+  {
+    echo "deb $mirror $suite main"
+    echo "deb $mirror $suite-updates main"
+    echo "deb $security_mirror $suite-security main"
+  } >"$root/etc/apt/sources.list"
+  cp -L /etc/resolv.conf "$root/etc/resolv.conf" 2>/dev/null || true
+  printf '#!/bin/sh\nexit 101\n' >"$root/usr/sbin/policy-rc.d" # no services start in the root
+  chmod +x "$root/usr/sbin/policy-rc.d"
+  say "$suite: apt-get install $root_packages"
+  mount_root "$root"
+  # shellcheck disable=SC2086
+  if ! { in_root "$root" apt-get update -q && in_root "$root" apt-get install -y -q --no-install-recommends $root_packages; } \
+    >"$root.apt.log" 2>&1; then
+    umount_root "$root"
+    tail -20 "$root.apt.log" >&2
+    die "$suite: installing packages in the root failed (log: $root.apt.log)"
+  fi
+  in_root "$root" apt-get clean
+  umount_root "$root"
+  echo "$want" >"$stamp/ready"
+}
+
+results=()
+failed=0
+check_suite() {
+  local suite=$1 dir=$cache/$1 root=$cache/$1/root t_suite t rootstate build_s tests_s ipopt verdict
+  t_suite=$(now)
+  mkdir -p "$dir"
+  exec 9>"$dir/.lock"
+  flock -n 9 || die "$suite: another pi-check is using $dir"
+  if [ -f "$root/.seadrone-pi-check/ready" ]; then rootstate=cached; else rootstate=new; fi
+  t=$(now)
+  ensure_root "$suite" "$root"
+  local root_s
+  root_s=$(since "$t")
+  say "$suite: root $rootstate ($root_s s)"
+
+  local c=$root/opt/pi-check
+  rm -rf "$c"
+  mkdir -p "$c/src" "$c/tests/runtime" "$c/lib"
+  tar -xzf "$work/payload.tar.gz" -C "$c/src"
+  cp "$wheel" "$c/"
+  cp "$here/tests/__init__.py" "$here/tests/conftest.py" "$c/tests/"
+  cp "$here/tests/runtime/"*.py "$c/tests/runtime/"
+  cp -r "$here/scenarios" "$c/" # tests/runtime/test_scenario_files reads ../scenarios/thesis
+  cp "$work/ref/ipopt.opt" "$c/" # pytest's working directory: the same lifted time limit (below)
+  mount_root "$root"
+  local log=$dir/run.log
+  : >"$log"
+
+  ipopt=$(in_root "$root" pkg-config --modversion ipopt)
+  say "$suite: $(in_root "$root" uname -m), Ipopt $ipopt, gcc $(in_root "$root" gcc -dumpversion); build-solver $opt"
+  t=$(now)
+  if ! in_root "$root" env CFLAGS_OPT="$opt" /opt/pi-check/src/scripts/build-solver /opt/pi-check/lib/libseadrone_mpc.so >>"$log" 2>&1; then
+    build_s=$(since "$t")
+    umount_root "$root"
+    results+=("$suite $ipopt $rootstate $root_s $build_s - - - FAIL(build)")
+    failed=1
+    say "$suite: build FAILED (log: $log)"
+    return 0
+  fi
+  build_s=$(since "$t")
+  say "$suite: built in $build_s s; venv + wheel (--no-deps)"
+  local wname
+  wname=$(basename "$wheel")
+  in_root "$root" python3 -m venv --system-site-packages /opt/pi-check/venv >>"$log" 2>&1
+  in_root "$root" /opt/pi-check/venv/bin/python -m pip install -q --no-index --no-deps --disable-pip-version-check "/opt/pi-check/$wname" >>"$log" 2>&1
+  local casadi_absent=yes
+  if in_root "$root" /opt/pi-check/venv/bin/python -c "import casadi" >/dev/null 2>&1; then casadi_absent=NO; fi
+
+  say "$suite: pytest ${tests}"
+  t=$(now)
+  local test_rc=0 test_line
+  # shellcheck disable=SC2086
+  in_root "$root" sh -c "cd /opt/pi-check && SEADRONE_SOLVER_LIB=/opt/pi-check/lib/libseadrone_mpc.so \
+    /opt/pi-check/venv/bin/python -m pytest -q -p no:cacheprovider $(printf 'tests/%s ' $tests)" >"$dir/pytest.log" 2>&1 || test_rc=$?
+  tests_s=$(since "$t")
+  test_line=$(grep -E '(passed|failed|error)' "$dir/pytest.log" | tail -1 | sed 's/=//g; s/^ *//; s/ *$//')
+  say "$suite: tests: ${test_line:-no result} ($tests_s s; log: $dir/pytest.log)"
+
+  local ref_rc=0
+  mkdir -p "$c/ref"
+  cp "$work/ref/ipopt.opt" "$c/ref/"
+  in_root "$root" sh -c "cd /opt/pi-check/ref && SEADRONE_SOLVER_LIB=/opt/pi-check/lib/libseadrone_mpc.so \
+    /opt/pi-check/venv/bin/python /opt/pi-check/src/deploy/reference_solve.py" >"$outdir/arm64-$suite.json" 2>>"$log" || ref_rc=$?
+  umount_root "$root"
+
+  local cmp
+  if [ "$ref_rc" = 0 ]; then
+    cmp=$("$py" - "$outdir/x86_64.json" "$outdir/arm64-$suite.json" "$tol" <<'PY'
+import json, sys
+a, b = (json.load(open(p)) for p in sys.argv[1:3])
+tol = float(sys.argv[3])
+d = max(abs(x - y) for x, y in zip(a["w"], b["w"])) if a["n_w"] == b["n_w"] else float("inf")
+same_iter = a["iterations"] == b["iterations"]
+df = abs(a["objective"] - b["objective"])
+ok = d <= tol and a["ok"] and b["ok"]
+print(f"{d:.3g} {df:.3g} {b['iterations']}/{a['iterations']} {'ok' if ok else 'FAIL'}")
+PY
+)
+  else
+    cmp="inf inf -/- FAIL"
+  fi
+  read -r maxdiff objdiff iters cmpok <<<"$cmp"
+  verdict=PASS
+  if [ "$test_rc" != 0 ] || [ "$casadi_absent" != yes ] || [ "$cmpok" != ok ]; then
+    verdict=FAIL
+    failed=1
+  fi
+  say "$suite: reference solve: max|w_arm64 - w_x86_64| = $maxdiff, |dobjective| = $objdiff, iterations $iters; casadi absent: $casadi_absent -> $verdict ($(since "$t_suite") s)"
+  results+=("$suite $ipopt $rootstate $root_s $build_s ${tests_s}s:${test_line// /_} $maxdiff $iters $verdict")
+  exec 9>&-
+}
+
+for s in "${suites[@]}"; do check_suite "$s"; done
+
+{
+  printf '%-9s %-7s %-7s %7s %8s  %-44s %-10s %-9s %s\n' suite ipopt root root_s build_s "tests (time:result)" "max|dw|" "iter a/x" result
+  for r in "${results[@]}"; do
+    # shellcheck disable=SC2086
+    printf '%-9s %-7s %-7s %7s %8s  %-44s %-10s %-9s %s\n' $r
+  done
+  echo "tolerance $tol, CFLAGS_OPT $opt, total $(since "$t0") s; x86-64 baseline: $(pkg-config --modversion ipopt) on the host"
+} | tee "$outdir/summary.txt"
+exit "$failed"

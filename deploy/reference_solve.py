@@ -1,0 +1,82 @@
+#!/usr/bin/env python3
+"""Solve one fixed reference problem with the compiled solver and print the answer as JSON.
+
+    python deploy/reference_solve.py [--library LIB.so] [--profile wamv] [--repeat N]
+
+Casadi-free (the runtime only): it is what `make pi-check` runs in the arm64 roots and what
+`make deploy` runs on the Pi, so that the solution vector can be compared between machines.
+The problem is the one of tests/design/test_generated_vs_interpreted.py::reference_problem:
+a moving boat mid-manoeuvre, goal ahead at 45°, one stationary obstacle near the route; one
+cold solve from the solver's cold guess with previous thrust (80, 90) N.
+
+Output (one JSON object on stdout): ok, status, iterations, objective, solve_ms (median over
+--repeat cold solves), machine, library, n_w and w (the full primal solution vector).
+Exit code 0 when solved, 1 when the solve failed, 3 when the library cannot be loaded.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import platform
+import statistics
+import sys
+
+import numpy as np
+
+from seadrone.firmware_bridge.vessel import load_profile
+from seadrone.runtime.guidance import GuidanceConfig, RouteGuidance
+from seadrone.runtime.solver import LIBRARY_ENV, MpcSolver, Obstacle, SolverLoadError
+
+
+def reference_problem(solver: MpcSolver):  # type: ignore[no-untyped-def]
+    """Same numbers as tests/design/test_generated_vs_interpreted.py::reference_problem."""
+    state = np.array([2.0, 1.0, 0.4, 1.2, 0.05, 0.02])
+    g = RouteGuidance.from_goal(
+        (0.0, 0.0), [(45.0, 40.0, None)], math.radians(45), GuidanceConfig()
+    )
+    ref = g.reference(state, solver.steps, solver.step_s)
+    obstacles = [Obstacle(15.0, 10.0, 0.0, 0.0, 7.5)]
+    return state, ref, obstacles
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--library", help=f"solver library (default ${LIBRARY_ENV} or the package's)")
+    ap.add_argument("--profile", default="wamv", help="vessel profile name or path")
+    ap.add_argument("--repeat", type=int, default=1, help="cold solves to time (default 1)")
+    args = ap.parse_args(argv)
+    try:
+        solver = MpcSolver.load(load_profile(args.profile), library=args.library)
+    except SolverLoadError as e:
+        print(f"reference_solve: {e}", file=sys.stderr)
+        return 3
+    times = []
+    plan = None
+    for _ in range(max(1, args.repeat)):
+        solver.reset()  # every repetition is the same cold solve
+        state, ref, obstacles = reference_problem(solver)
+        plan = solver.solve(state, ref, obstacles, previous_thrust=(80.0, 90.0))
+        times.append(plan.solve_ms)
+    assert plan is not None
+    out = {
+        "ok": plan.ok,
+        "status": plan.status,
+        "attempts": plan.attempts,
+        "iterations": plan.iterations,
+        "objective": float(solver._out_f[0]),
+        "thrust_n": [float(t) for t in plan.thrust_n],
+        "solve_ms": statistics.median(times),
+        "machine": platform.machine(),
+        "library": str(args.library or os.environ.get(LIBRARY_ENV) or "(package default)"),
+        "n_w": int(len(solver._out_w)),
+        "w": [float(v) for v in solver._out_w],
+    }
+    print(json.dumps(out))
+    return 0 if plan.ok else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
