@@ -166,6 +166,31 @@ def path_following_comparison(files: list[Path]) -> dict[str, Any]:
     return out
 
 
+def slot_scaling(sc: Scenario) -> dict[str, Any]:
+    """Median solve time with five obstacle slots in use against one: the scenario's own
+    obstacle plus four stationary ones placed 20-30 m beside the route (in the slots, so
+    in the problem, but never in the way)."""
+    from dataclasses import replace as dc_replace
+
+    from seadrone.runtime.scenario import ObstacleSpec
+
+    extra = tuple(
+        ObstacleSpec(x_m=x, y_m=y, radius_m=1.5, speed_m_s=0.0, yaw_rad=0.0, name=f"extra{i}")
+        for i, (x, y) in enumerate([(5.0, 30.0), (30.0, 5.0), (25.0, 45.0), (50.0, 20.0)])
+    )
+    five = dc_replace(sc, obstacles=sc.obstacles + extra)
+    out: dict[str, Any] = {"scenario": sc.name, "active_slots": [len(sc.obstacles), 5]}
+    for b in BACKENDS:
+        one_ms = float(np.median(timed_loop(sc, b).solve_ms))
+        five_ms = float(np.median(timed_loop(five, b).solve_ms))
+        out[b] = {
+            "median_ms_1_slot": round(one_ms, 3),
+            "median_ms_5_slots": round(five_ms, 3),
+            "ratio": round(five_ms / one_ms, 2),
+        }
+    return out
+
+
 def run_bench(args: argparse.Namespace) -> int:
     sc = load_scenario(args.scenario)
     if args.vessel:
@@ -216,6 +241,13 @@ def run_bench(args: argparse.Namespace) -> int:
     print(
         f"speed-up (median): generated {out['speedup_median']}x, sqp {out['speedup_median_sqp']}x"
     )
+    out["slot_scaling"] = slot_scaling(sc)
+    print("median solve ms with 1 and 5 obstacle slots in use:")
+    for b in BACKENDS:
+        r = out["slot_scaling"][b]
+        print(
+            f"  {b:<6} {r['median_ms_1_slot']:>8.3f} {r['median_ms_5_slots']:>8.3f}  x{r['ratio']}"
+        )
     if not args.no_closed_loop:
         files = sorted(THESIS.glob("*.toml")) + sorted(COLREG.glob("*.toml"))
         out["closed_loop"] = closed_loop_comparison(files)

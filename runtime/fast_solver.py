@@ -22,7 +22,7 @@ from typing import Any
 import cffi
 import numpy as np
 
-from .solver_types import INF, Manifest, SolverLoadError, WarmStart, cdef_from_header
+from .solver_types import Manifest, SolverLoadError, WarmStart, cdef_from_header
 
 RTI_MAX_DEFECT = 0.5  # largest dynamics defect (m, rad, m/s) of a usable linearisation point
 FEASIBILITY_TOL = 1e-5  # bound and linear-constraint violation accepted from a QP or SQP
@@ -196,11 +196,12 @@ class FastSolver:
                 0,
                 f"rti linearisation point has dynamics defect {lin.defect:.2f}",
             )
-        lba = np.where(lbg <= -INF, -INF, lbg - lin.g)
-        uba = np.where(ubg >= INF, INF, ubg - lin.g)
+        # Infinite bounds stay infinite through the subtraction (inf - finite = inf).
+        lba = lbg - lin.g
+        uba = ubg - lin.g
         lba[:6] = uba[:6] = x0 - lin.w[:6]  # the new state enters here, and only here
-        lbx = np.where(lbw <= -INF, -INF, lbw - lin.w)
-        ubx = np.where(ubw >= INF, INF, ubw - lin.w)
+        lbx = lbw - lin.w
+        ubx = ubw - lin.w
         dw = np.zeros(n_w)
         cost = np.zeros(1)
         lam_a = np.zeros(n_g)

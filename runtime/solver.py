@@ -185,6 +185,10 @@ class MpcSolver:
         self._out_lam_g = np.zeros(n_g)
         self._out_f = np.zeros(1)
         self._p = np.zeros(m.dim("n_p"))
+        # The parameters an RTI linearisation depends on beyond the state: reference, obstacles.
+        self._drift = np.zeros(m.dim("n_p"), dtype=bool)
+        self._drift[m.block("parameters", "reference")] = True
+        self._drift[m.block("parameters", "obstacles")] = True
         self._p[m.block("parameters", "model")] = self.profile.model_vector()
         self._p[m.block("parameters", "weights")] = [self.weights[k] for k in m.data["weights"]]
 
@@ -393,21 +397,13 @@ class MpcSolver:
             return self.fast.sqp(p, guess, self._lbw, self._ubw, self._lbg, self._ubg)
         if not self.fast.prepared or self._prepared_p is None:
             return None
-        drift = float(np.max(np.abs(p[self._drift_mask] - self._prepared_p[self._drift_mask])))
+        drift = float(np.max(np.abs(p[self._drift] - self._prepared_p[self._drift])))
         if drift > RTI_PARAMETER_DRIFT:
             # The reference or an obstacle jumped (a new waypoint, a new vessel): the prepared
             # linearisation is stale, so linearise again now with the real parameters. This
             # step then costs a preparation as well as the QP, still far less than Ipopt.
             self.fast.prepare(p, self._shifted(self._warm, elapsed_s, x))
         return self.fast.feedback(x, self._lbw, self._ubw, self._lbg, self._ubg)
-
-    @property
-    def _drift_mask(self) -> np.ndarray:
-        m = self.manifest
-        mask = np.zeros(m.dim("n_p"), dtype=bool)
-        mask[m.block("parameters", "reference")] = True
-        mask[m.block("parameters", "obstacles")] = True
-        return mask
 
     def _accept_fast(self, t0: float, answer: FastAnswer) -> Plan:
         return self._accept_solution(
