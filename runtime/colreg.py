@@ -57,13 +57,12 @@ from __future__ import annotations
 import math
 from collections.abc import Hashable, Sequence
 from dataclasses import dataclass, field, replace
-from typing import Protocol
 
 import numpy as np
 
 from .guidance import RouteGuidance, RouteProgress
 from .planner import PORT, STARBOARD, PlannerConfig, deflect_reference
-from .situation import Assessment, Assessor, AssessorConfig, Encounter
+from .situation import Assessment, Assessor, AssessorConfig, Encounter, MovingCircle
 from .solver import Obstacle
 
 GIVE_WAY_ROLES: frozenset[Encounter] = frozenset({"crossing_give_way", "head_on", "overtaking"})
@@ -137,19 +136,8 @@ class ColregConfig:
             raise ValueError("prediction_step_s: must be in (0, prediction_horizon_s]")
 
 
-class VesselLike(Protocol):
-    """What the planner reads of a vessel (``controller.Vessel``)."""
-
-    @property
-    def x_m(self) -> float: ...
-    @property
-    def y_m(self) -> float: ...
-    @property
-    def vx_m_s(self) -> float: ...
-    @property
-    def vy_m_s(self) -> float: ...
-    @property
-    def radius_m(self) -> float: ...
+# What the planner reads of a vessel (``controller.Vessel``): the assessor's geometry.
+VesselLike = MovingCircle
 
 
 @dataclass(frozen=True)

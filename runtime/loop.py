@@ -455,7 +455,8 @@ class Traffic:
         for gone in self.tracker.expire(now_s):
             self._ingested_s.pop(int(gone), None)
         tracks = self.tracker.tracks(now_s, own_xy, order="distance")[:slots]
-        return [Vessel(t.x_m, t.y_m, t.vx_m_s, t.vy_m_s, t.radius_m) for t in tracks]
+        # The MMSI goes along so the COLREG planner keeps each vessel's role by identity.
+        return [Vessel(t.x_m, t.y_m, t.vx_m_s, t.vy_m_s, t.radius_m, id=t.id) for t in tracks]
 
 
 # --- the loop ----------------------------------------------------------------------------

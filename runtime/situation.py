@@ -150,11 +150,9 @@ class AssessorConfig:
         _require(self.own_radius_m >= 0.0, "own_radius_m", "must be >= 0")
 
 
-class OtherVessel(Protocol):
-    """What the assessor needs of another vessel (``tracks.Track`` has it)."""
+class MovingCircle(Protocol):
+    """A vessel as geometry: centre (ENU m), velocity (ENU m/s) and radius (m)."""
 
-    @property
-    def id(self) -> Hashable: ...
     @property
     def x_m(self) -> float: ...
     @property
@@ -165,6 +163,13 @@ class OtherVessel(Protocol):
     def vy_m_s(self) -> float: ...
     @property
     def radius_m(self) -> float: ...
+
+
+class OtherVessel(MovingCircle, Protocol):
+    """What the assessor needs of another vessel (``tracks.Track`` has it): also an identity."""
+
+    @property
+    def id(self) -> Hashable: ...
 
 
 @dataclass(frozen=True)
