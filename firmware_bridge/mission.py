@@ -45,7 +45,7 @@ import queue
 import time
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -201,20 +201,7 @@ class MissionItem:
         )
 
     def renumbered(self, seq: int) -> MissionItem:
-        return MissionItem(
-            seq,
-            self.command,
-            self.frame,
-            self.param1,
-            self.param2,
-            self.param3,
-            self.param4,
-            self.x,
-            self.y,
-            self.z,
-            self.current,
-            self.autocontinue,
-        )
+        return replace(self, seq=seq)
 
 
 # --- the protocol client ---------------------------------------------------------------------
