@@ -61,7 +61,7 @@ clean:
 
 # ---- Raspberry Pi: deploy over ssh, arm64 proof under qemu (deploy/README.md) -------------
 # Not part of `make test`: deploy-test needs apt, sshd and PyPI; pi-check runs for minutes.
-.PHONY: deploy undeploy deploy-test pi-check
+.PHONY: deploy undeploy deploy-test pi-check pi-instructions
 PI_CHECK_SUITES ?= bookworm trixie
 
 deploy:
@@ -77,6 +77,10 @@ deploy-test:
 
 pi-check: setup
 	$(SUDO) deploy/pi-check.sh $(PI_CHECK_SUITES)
+
+# pi-check on bookworm plus callgrind counts of the loop's per-tick work (tens of minutes).
+pi-instructions: setup
+	$(SUDO) env PI_CHECK_COUNT="ipopt rti" deploy/pi-check.sh bookworm
 
 # ---- hardware-in-the-loop: `seadrone run` drives the SITL stub over a pty at 115200 baud --
 hil: setup build

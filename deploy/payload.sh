@@ -25,7 +25,8 @@ list=$(mktemp)
 trap 'rm -f "$list"' EXIT
 {
   printf '%s\n' pyproject.toml README.md \
-    deploy/remote-install.sh deploy/seadrone.service deploy/reference_solve.py deploy/loop_probe.py
+    deploy/remote-install.sh deploy/seadrone.service deploy/reference_solve.py deploy/loop_probe.py \
+    deploy/tick_probe.py
   find seadrone runtime firmware_bridge design generated scripts "${extra_dirs[@]}" \
     \( -name __pycache__ -o -path generated/build -o -name '*.egg-info' \) -prune -o \
     -type f ! -name '*.pyc' ! -name '*.so' ! -name '*.o' ! -name '*.tmp.*' -print

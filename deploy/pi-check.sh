@@ -6,18 +6,24 @@
 # For each Debian suite it keeps an arm64 root made with debootstrap (--foreign, then the
 # second stage under qemu-user-static through binfmt_misc), with the Pi's build and runtime
 # packages from Debian (coinor-libipopt-dev gcc pkg-config python3-venv python3-numpy
-# python3-cffi python3-serial python3-pytest: Debian's Python packages, so nothing is pip-built
-# under emulation). In it, every run:
+# python3-cffi python3-serial python3-pytest valgrind: Debian's Python packages, so nothing is
+# pip-built under emulation; pymavlink and pymap3d, which Debian lacks, from PyPI's aarch64
+# wheels as on a Pi). In it, every run:
 #   1. scripts/build-solver builds the solver library against that suite's own Ipopt
-#      (bookworm 3.11 through the compatibility header, trixie 3.14 without), CFLAGS_OPT=-O1;
+#      (bookworm 3.11 through the compatibility header, trixie 3.14 without), CFLAGS_OPT=-O1,
+#      and scripts/build-fast-solver the self-contained SQP/RTI library;
 #   2. a fresh venv (--system-site-packages, so Debian's numpy/cffi) gets this repo's wheel
 #      (built on the host from the same tree `make deploy` ships) with --no-deps; casadi must
 #      not be importable there;
 #   3. the casadi-free runtime tests run (tests/runtime: solver binding, sd_notify, situation,
 #      tracks, scenario files);
-#   4. deploy/reference_solve.py solves the reference problem; its solution vector must equal
-#      the x86-64 one (this host, same source, same CFLAGS_OPT) to PI_CHECK_TOL (1e-6).
-#      The reference solves and the tests run with an ipopt.opt that lifts max_cpu_time (below).
+#   4. deploy/reference_solve.py solves the reference problem with each backend (ipopt, sqp,
+#      rti); each solution vector must equal the x86-64 one (this host, same source, same
+#      CFLAGS_OPT) to PI_CHECK_TOL (1e-6), and each backend must answer itself (no fallback).
+#      The reference solves and the tests run with an ipopt.opt that lifts max_cpu_time (below);
+#   5. with PI_CHECK_COUNT (e.g. "ipopt rti"; `make pi-instructions`), callgrind counts the
+#      arm64 instructions of the control loop's per-tick work (deploy/tick_probe.py replaying
+#      a closed loop recorded on the host) for each backend named, and the same on x86-64.
 #
 # Settings (environment):
 #   PI_CHECK_CACHE   where the roots live between runs (default /var/cache/seadrone-pi-check)
@@ -26,6 +32,8 @@
 #   PI_CHECK_SECURITY_MIRROR  (default http://deb.debian.org/debian-security)
 #   PI_CHECK_TOL     max abs difference allowed (default 1e-6)
 #   PI_CHECK_TESTS   pytest paths inside tests/ to run (default: the casadi-free runtime set)
+#   PI_CHECK_COUNT   backends whose per-tick instructions to count (default: none)
+#   PI_CHECK_TICKS   "T1 T2": the two replay lengths whose difference is counted (default "20 60")
 #   CFLAGS_OPT       compiler optimisation for both builds (default -O1)
 #   PY               host Python with numpy+cffi for the x86-64 baseline (default .venv/bin/python)
 # A root is rebuilt only when it is missing, half-made, or its package list changed;
@@ -41,8 +49,14 @@ tol=${PI_CHECK_TOL:-1e-6}
 opt=${CFLAGS_OPT:--O1}
 py=${PY:-$here/.venv/bin/python}
 tests=${PI_CHECK_TESTS:-runtime/test_solver_binding.py runtime/test_sdnotify.py runtime/test_situation.py runtime/test_tracks.py runtime/test_scenario_files.py}
-root_packages="coinor-libipopt-dev gcc libc6-dev pkg-config python3 python3-venv python3-numpy python3-cffi python3-serial python3-pytest"
-host_packages="qemu-user-static binfmt-support debootstrap"
+count_backends=${PI_CHECK_COUNT:-}
+read -r ticks_a ticks_b <<<"${PI_CHECK_TICKS:-20 60}"
+count_scenario=scenarios/colreg/head_on.toml # a tracked vessel ahead: planner, tracker, a slot
+count_seconds=$(awk -v t="$ticks_b" 'BEGIN { print t / 10 + 1 }')
+backends="ipopt sqp rti"
+pip_packages="pymavlink pymap3d" # numpy, cffi and pyserial come from Debian
+root_packages="coinor-libipopt-dev gcc libc6-dev pkg-config python3 python3-venv python3-numpy python3-cffi python3-serial python3-pytest valgrind"
+host_packages="qemu-user-static binfmt-support debootstrap valgrind"
 if [ "$#" -gt 0 ]; then suites=("$@"); else suites=(bookworm trixie); fi
 
 say() { printf 'pi-check: %s\n' "$*"; }
@@ -147,8 +161,20 @@ printf 'max_cpu_time 1e4\n' >"$work/ref/ipopt.opt"
 # The baseline imports the wheel (the payload), not this checkout, which may change meanwhile.
 "$py" -m pip install -q --disable-pip-version-check --no-deps --no-index --target "$work/site" "$wheel" >/dev/null ||
   die "cannot unpack the wheel for the x86-64 baseline"
-(cd "$work/ref" && PYTHONPATH="$work/site" "$py" "$work/src/deploy/reference_solve.py" --library "$work/x86_64.so") >"$outdir/x86_64.json" ||
-  die "x86-64 reference solve failed"
+CFLAGS_OPT=$opt "$work/src/scripts/build-fast-solver" "$work/x86_64-sqp.so" >>"$work/x86_64-build.log" 2>&1 ||
+  { cat "$work/x86_64-build.log" >&2; die "x86-64 fast solver build failed"; }
+host_env=(env PYTHONPATH="$work/site" SEADRONE_SOLVER_LIB="$work/x86_64.so" SEADRONE_FAST_SOLVER_LIB="$work/x86_64-sqp.so")
+for b in $backends; do
+  (cd "$work/ref" && "${host_env[@]}" "$py" "$work/src/deploy/reference_solve.py" --backend "$b") >"$outdir/x86_64-$b.json" ||
+    die "x86-64 reference solve ($b) failed"
+done
+if [ -n "$count_backends" ]; then
+  # The closed loop whose bytes the arm64 replays are fed: recorded once, here, with Ipopt.
+  say "recording the closed loop for the instruction counts (tick_probe.py record)"
+  (cd "$work/src" && "${host_env[@]}" "$py" deploy/tick_probe.py record "$count_scenario" \
+    --vessel wamv --seconds "$count_seconds" --out "$work/ticks.json") >"$work/record.log" 2>&1 ||
+    { cat "$work/record.log" >&2; die "recording the closed loop failed"; }
+fi
 say "host side ready in $(since "$t0") s"
 
 # ---- one suite ------------------------------------------------------------------------------
@@ -217,6 +243,7 @@ check_suite() {
   say "$suite: root $rootstate ($root_s s)"
 
   local c=$root/opt/pi-check
+  local root_env="SEADRONE_SOLVER_LIB=/opt/pi-check/lib/libseadrone_mpc.so SEADRONE_FAST_SOLVER_LIB=/opt/pi-check/lib/libseadrone_sqp.so"
   rm -rf "$c"
   mkdir -p "$c/src" "$c/tests/runtime" "$c/lib"
   tar -xzf "$work/payload.tar.gz" -C "$c/src"
@@ -232,10 +259,11 @@ check_suite() {
   ipopt=$(in_root "$root" pkg-config --modversion ipopt)
   say "$suite: $(in_root "$root" uname -m), Ipopt $ipopt, gcc $(in_root "$root" gcc -dumpversion); build-solver $opt"
   t=$(now)
-  if ! in_root "$root" env CFLAGS_OPT="$opt" /opt/pi-check/src/scripts/build-solver /opt/pi-check/lib/libseadrone_mpc.so >>"$log" 2>&1; then
+  if ! { in_root "$root" env CFLAGS_OPT="$opt" /opt/pi-check/src/scripts/build-solver /opt/pi-check/lib/libseadrone_mpc.so &&
+    in_root "$root" env CFLAGS_OPT="$opt" /opt/pi-check/src/scripts/build-fast-solver /opt/pi-check/lib/libseadrone_sqp.so; } >>"$log" 2>&1; then
     build_s=$(since "$t")
     umount_root "$root"
-    results+=("$suite $ipopt $rootstate $root_s $build_s - - - FAIL(build)")
+    results+=("$suite $ipopt $rootstate $root_s $build_s - - FAIL(build)")
     failed=1
     say "$suite: build FAILED (log: $log)"
     return 0
@@ -246,6 +274,18 @@ check_suite() {
   wname=$(basename "$wheel")
   in_root "$root" python3 -m venv --system-site-packages /opt/pi-check/venv >>"$log" 2>&1
   in_root "$root" /opt/pi-check/venv/bin/python -m pip install -q --no-index --no-deps --disable-pip-version-check "/opt/pi-check/$wname" >>"$log" 2>&1
+  # The runtime's dependencies that Debian does not package, as `make deploy` gets them on a
+  # Pi: PyPI's aarch64 wheels (downloaded here on the host, for the root's Python).
+  local pyver
+  pyver=$(in_root "$root" python3 -c 'import sys; print("%d.%d" % sys.version_info[:2])')
+  mkdir -p "$c/wheels"
+  # shellcheck disable=SC2086
+  "$py" -m pip download -q --disable-pip-version-check --only-binary=:all: --implementation cp \
+    --python-version "$pyver" --platform manylinux2014_aarch64 --platform manylinux_2_28_aarch64 \
+    -d "$c/wheels" $pip_packages >>"$log" 2>&1 || { say "$suite: downloading $pip_packages failed (log: $log)"; return 1; }
+  # shellcheck disable=SC2086
+  in_root "$root" /opt/pi-check/venv/bin/python -m pip install -q --no-index --disable-pip-version-check \
+    --find-links /opt/pi-check/wheels $pip_packages >>"$log" 2>&1 || { say "$suite: installing $pip_packages failed (log: $log)"; return 1; }
   local casadi_absent=yes
   if in_root "$root" /opt/pi-check/venv/bin/python -c "import casadi" >/dev/null 2>&1; then casadi_absent=NO; fi
 
@@ -253,53 +293,95 @@ check_suite() {
   t=$(now)
   local test_rc=0 test_line
   # shellcheck disable=SC2086
-  in_root "$root" sh -c "cd /opt/pi-check && SEADRONE_SOLVER_LIB=/opt/pi-check/lib/libseadrone_mpc.so \
+  in_root "$root" sh -c "cd /opt/pi-check && $root_env \
     /opt/pi-check/venv/bin/python -m pytest -q -p no:cacheprovider $(printf 'tests/%s ' $tests)" >"$dir/pytest.log" 2>&1 || test_rc=$?
   tests_s=$(since "$t")
   test_line=$(grep -E '(passed|failed|error)' "$dir/pytest.log" | tail -1 | sed 's/=//g; s/^ *//; s/ *$//')
   say "$suite: tests: ${test_line:-no result} ($tests_s s; log: $dir/pytest.log)"
 
-  local ref_rc=0
   mkdir -p "$c/ref"
   cp "$work/ref/ipopt.opt" "$c/ref/"
-  in_root "$root" sh -c "cd /opt/pi-check/ref && SEADRONE_SOLVER_LIB=/opt/pi-check/lib/libseadrone_mpc.so \
-    /opt/pi-check/venv/bin/python /opt/pi-check/src/deploy/reference_solve.py" >"$outdir/arm64-$suite.json" 2>>"$log" || ref_rc=$?
+  local b ref_failed=0 verdicts=""
+  for b in $backends; do
+    local ref_rc=0 cmp
+    in_root "$root" sh -c "cd /opt/pi-check/ref && $root_env \
+      /opt/pi-check/venv/bin/python /opt/pi-check/src/deploy/reference_solve.py --backend $b" >"$outdir/arm64-$suite-$b.json" 2>>"$log" || ref_rc=$?
+    if [ "$ref_rc" = 0 ]; then
+      cmp=$(compare_reference "$outdir/x86_64-$b.json" "$outdir/arm64-$suite-$b.json")
+    else
+      cmp="inf -/- - FAIL"
+    fi
+    read -r maxdiff iters answered cmpok <<<"$cmp"
+    say "$suite: reference solve $b: max|w_arm64 - w_x86_64| = $maxdiff, iterations $iters, answered by $answered -> $cmpok"
+    verdicts+="$b:$maxdiff:$cmpok,"
+    [ "$cmpok" = ok ] || ref_failed=1
+  done
+
+  if [ -n "$count_backends" ]; then
+    count_instructions "$suite" "$root" || ref_failed=1
+  fi
   umount_root "$root"
 
-  local cmp
-  if [ "$ref_rc" = 0 ]; then
-    cmp=$("$py" - "$outdir/x86_64.json" "$outdir/arm64-$suite.json" "$tol" <<'PY'
+  verdict=PASS
+  if [ "$test_rc" != 0 ] || [ "$casadi_absent" != yes ] || [ "$ref_failed" != 0 ]; then
+    verdict=FAIL
+    failed=1
+  fi
+  say "$suite: casadi absent: $casadi_absent -> $verdict ($(since "$t_suite") s)"
+  results+=("$suite $ipopt $rootstate $root_s $build_s ${tests_s}s:${test_line// /_} ${verdicts%,} $verdict")
+  exec 9>&-
+}
+
+compare_reference() { # X86.json ARM.json -> "maxdiff iterations(arm/x86) backend ok|FAIL"
+  "$py" - "$1" "$2" "$tol" <<'PY'
 import json, sys
 a, b = (json.load(open(p)) for p in sys.argv[1:3])
 tol = float(sys.argv[3])
 d = max(abs(x - y) for x, y in zip(a["w"], b["w"])) if a["n_w"] == b["n_w"] else float("inf")
-same_iter = a["iterations"] == b["iterations"]
-df = abs(a["objective"] - b["objective"])
-ok = d <= tol and a["ok"] and b["ok"]
-print(f"{d:.3g} {df:.3g} {b['iterations']}/{a['iterations']} {'ok' if ok else 'FAIL'}")
+# A fast backend that fell back to Ipopt would compare Ipopt with Ipopt: not this library.
+own = b["backend"] == a["backend"] and not a["fallback_to_ipopt"] and not b["fallback_to_ipopt"]
+ok = d <= tol and a["ok"] and b["ok"] and own and a["iterations"] == b["iterations"]
+print(f"{d:.3g} {b['iterations']}/{a['iterations']} {b['backend']} {'ok' if ok else 'FAIL'}")
 PY
-)
-  else
-    cmp="inf inf -/- FAIL"
-  fi
-  read -r maxdiff objdiff iters cmpok <<<"$cmp"
-  verdict=PASS
-  if [ "$test_rc" != 0 ] || [ "$casadi_absent" != yes ] || [ "$cmpok" != ok ]; then
-    verdict=FAIL
-    failed=1
-  fi
-  say "$suite: reference solve: max|w_arm64 - w_x86_64| = $maxdiff, |dobjective| = $objdiff, iterations $iters; casadi absent: $casadi_absent -> $verdict ($(since "$t_suite") s)"
-  results+=("$suite $ipopt $rootstate $root_s $build_s ${tests_s}s:${test_line// /_} $maxdiff $iters $verdict")
-  exec 9>&-
+}
+
+count_instructions() { # SUITE ROOT: callgrind totals of two replays per backend, arm64 and x86-64
+  local suite=$1 root=$2 b n out
+  cp "$work/ticks.json" "$root/opt/pi-check/ticks.json"
+  out=$outdir/instructions-$suite.txt
+  : >"$out"
+  for b in $count_backends; do
+    for n in "$ticks_a" "$ticks_b"; do
+      say "$suite: callgrind: $b, $n ticks (arm64 under qemu: minutes)"
+      in_root "$root" sh -c "cd /opt/pi-check/src && $root_env valgrind --tool=callgrind \
+        --callgrind-out-file=/opt/pi-check/cg.out /opt/pi-check/venv/bin/python deploy/tick_probe.py \
+        replay /opt/pi-check/ticks.json --ticks $n --backend $b" >>"$log" 2>&1 ||
+        { say "$suite: callgrind ($b, $n) failed (log: $log)"; return 1; }
+      echo "arm64 $b $n $(awk '/^totals:/ { print $2 }' "$root/opt/pi-check/cg.out")" >>"$out"
+      (cd "$work/src" && "${host_env[@]}" valgrind --tool=callgrind --callgrind-out-file="$work/cg.out" \
+        "$py" deploy/tick_probe.py replay "$work/ticks.json" --ticks "$n" --backend "$b") >>"$log" 2>&1 ||
+        { say "x86-64 callgrind ($b, $n) failed (log: $log)"; return 1; }
+      echo "x86_64 $b $n $(awk '/^totals:/ { print $2 }' "$work/cg.out")" >>"$out"
+    done
+  done
+  awk -v a="$ticks_a" -v b="$ticks_b" '
+    { ir[$1 " " $2 " " $3] = $4; seen[$2] = 1 }
+    END {
+      for (k in seen) {
+        arm = (ir["arm64 " k " " b] - ir["arm64 " k " " a]) / (b - a)
+        x86 = (ir["x86_64 " k " " b] - ir["x86_64 " k " " a]) / (b - a)
+        printf "per tick %s: arm64 %.3g instructions, x86-64 %.3g (ratio %.2f)\n", k, arm, x86, arm / x86
+      }
+    }' "$out" | tee -a "$out" | sed "s/^/pi-check: $suite: /"
 }
 
 for s in "${suites[@]}"; do check_suite "$s"; done
 
 {
-  printf '%-9s %-7s %-7s %7s %8s  %-44s %-10s %-9s %s\n' suite ipopt root root_s build_s "tests (time:result)" "max|dw|" "iter a/x" result
+  printf '%-9s %-7s %-7s %7s %8s  %-44s %-50s %s\n' suite ipopt root root_s build_s "tests (time:result)" "reference solves (backend:max|dw|:verdict)" result
   for r in "${results[@]}"; do
     # shellcheck disable=SC2086
-    printf '%-9s %-7s %-7s %7s %8s  %-44s %-10s %-9s %s\n' $r
+    printf '%-9s %-7s %-7s %7s %8s  %-44s %-50s %s\n' $r
   done
   echo "tolerance $tol, CFLAGS_OPT $opt, total $(since "$t0") s; x86-64 baseline: $(pkg-config --modversion ipopt) on the host"
 } | tee "$outdir/summary.txt"

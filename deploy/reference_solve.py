@@ -1,7 +1,8 @@
 #!/usr/bin/env python3
 """Solve one fixed reference problem with the compiled solver and print the answer as JSON.
 
-    python deploy/reference_solve.py [--library LIB.so] [--profile wamv] [--repeat N]
+    python deploy/reference_solve.py [--backend ipopt|sqp|rti] [--library LIB.so]
+                                     [--fast-library LIB.so] [--profile wamv] [--repeat N]
 
 Casadi-free (the runtime only): it is what `make pi-check` runs in the arm64 roots and what
 `make deploy` runs on the Pi, so that the solution vector can be compared between machines.
@@ -10,7 +11,9 @@ a moving boat mid-manoeuvre, goal ahead at 45°, one stationary obstacle near th
 cold solve from the solver's cold guess with previous thrust (80, 90) N.
 
 Output (one JSON object on stdout): ok, status, iterations, objective, solve_ms (median over
---repeat cold solves), machine, library, n_w and w (the full primal solution vector).
+--repeat cold solves), machine, library, n_w and w: for ``ipopt`` the full primal solution
+vector (states, thrusts, slacks), for ``sqp`` / ``rti`` (the generated fast solver, which keeps
+its own variables) the plan's predicted states and thrusts; objective is Ipopt's only.
 Exit code 0 when solved, 1 when the solve failed, 3 when the library cannot be loaded.
 """
 
@@ -28,28 +31,60 @@ import numpy as np
 
 from seadrone.firmware_bridge.vessel import load_profile
 from seadrone.runtime.guidance import GuidanceConfig, RouteGuidance
-from seadrone.runtime.solver import LIBRARY_ENV, MpcSolver, Obstacle, SolverLoadError
+from seadrone.runtime.solver import (
+    FAST_LIBRARY_ENV,
+    LIBRARY_ENV,
+    MpcSolver,
+    Obstacle,
+    Plan,
+    SolverLoadError,
+)
+
+FAST_STEP_PERIOD_S = 0.1  # the runtime's control period
 
 
 def reference_problem(solver: MpcSolver):  # type: ignore[no-untyped-def]
     """Same numbers as tests/design/test_generated_vs_interpreted.py::reference_problem."""
     state = np.array([2.0, 1.0, 0.4, 1.2, 0.05, 0.02])
-    g = RouteGuidance.from_goal(
-        (0.0, 0.0), [(45.0, 40.0, None)], math.radians(45), GuidanceConfig()
-    )
-    ref = g.reference(state, solver.steps, solver.step_s)
+    ref = _guidance().reference(state, solver.steps, solver.step_s)
     obstacles = [Obstacle(15.0, 10.0, 0.0, 0.0, 7.5)]
     return state, ref, obstacles
+
+
+def _guidance() -> RouteGuidance:
+    return RouteGuidance.from_goal(
+        (0.0, 0.0), [(45.0, 40.0, None)], math.radians(45), GuidanceConfig()
+    )
+
+
+def fast_second_step(solver: MpcSolver, first: Plan, obstacles: list[Obstacle]) -> Plan:
+    """A fast backend starts from a plan (its first step is Ipopt's, cold), so its reference
+    answer is the next control step: the state 0.1 s along the first plan, its reference."""
+    period_s = FAST_STEP_PERIOD_S
+    solver.prepare_next(period_s)
+    a = period_s / solver.step_s
+    state = (1.0 - a) * first.trajectory[0] + a * first.trajectory[1]
+    ref = _guidance().reference(state, solver.steps, solver.step_s)
+    return solver.solve(state, ref, obstacles, first.thrust_n, elapsed_s=period_s)
 
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--library", help=f"solver library (default ${LIBRARY_ENV} or the package's)")
+    ap.add_argument(
+        "--fast-library", help=f"fast solver library (default ${FAST_LIBRARY_ENV} or the package's)"
+    )
+    ap.add_argument("--backend", default="ipopt", choices=("ipopt", "sqp", "rti"))
     ap.add_argument("--profile", default="wamv", help="vessel profile name or path")
     ap.add_argument("--repeat", type=int, default=1, help="cold solves to time (default 1)")
     args = ap.parse_args(argv)
     try:
-        solver = MpcSolver.load(load_profile(args.profile), library=args.library)
+        solver = MpcSolver.load(
+            load_profile(args.profile),
+            library=args.library,
+            backend=args.backend,
+            fast_library=args.fast_library,
+        )
     except SolverLoadError as e:
         print(f"reference_solve: {e}", file=sys.stderr)
         return 3
@@ -59,20 +94,29 @@ def main(argv: list[str] | None = None) -> int:
         solver.reset()  # every repetition is the same cold solve
         state, ref, obstacles = reference_problem(solver)
         plan = solver.solve(state, ref, obstacles, previous_thrust=(80.0, 90.0))
+        if args.backend != "ipopt":
+            plan = fast_second_step(solver, plan, obstacles)
         times.append(plan.solve_ms)
     assert plan is not None
+    if args.backend == "ipopt":
+        w, objective = [float(v) for v in solver._out_w], float(solver._out_f[0])
+    else:
+        w = [float(v) for v in np.concatenate([plan.trajectory.ravel(), plan.thrusts_n.ravel()])]
+        objective = None
     out = {
+        "backend": plan.backend,
+        "fallback_to_ipopt": plan.fallback_to_ipopt,
         "ok": plan.ok,
         "status": plan.status,
         "attempts": plan.attempts,
         "iterations": plan.iterations,
-        "objective": float(solver._out_f[0]),
+        "objective": objective,
         "thrust_n": [float(t) for t in plan.thrust_n],
         "solve_ms": statistics.median(times),
         "machine": platform.machine(),
         "library": str(args.library or os.environ.get(LIBRARY_ENV) or "(package default)"),
-        "n_w": int(len(solver._out_w)),
-        "w": [float(v) for v in solver._out_w],
+        "n_w": len(w),
+        "w": w,
     }
     print(json.dumps(out))
     return 0 if plan.ok else 1

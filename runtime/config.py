@@ -51,6 +51,10 @@ file (profile, signing key, tlog, log) are relative to the config file's directo
     ais_max_age_s = 10.0             # forget an AIS contact not heard for this long
     [filter]                         # runtime/state_filter.py: GPS position smoothing
     position_gain = 0.15             # weight of each new fix (1.0 = raw GLOBAL_POSITION_INT)
+    [current]                        # runtime/estimator.py: water current for the MPC
+    estimate = true                  # on-line estimate (offset-free tracking); false: prior only
+    prior_speed_m_s = 0.0            # a known current (tide, river) to start from ...
+    prior_toward_deg = 0.0           # ... flowing toward this course (0 = north, clockwise)
     [solver]
     backend = "ipopt"                # or "sqp" / "rti" (fall back to Ipopt in the same step)
     [loop]
@@ -90,6 +94,7 @@ from .scenario import (
     Pose,
     Scenario,
     Waypoint,
+    course_deg_to_yaw_rad,
 )
 from .solver import BACKENDS
 from .state_filter import PositionFilterConfig
@@ -100,6 +105,8 @@ SUPPORTED_MODES: dict[str, int] = {"MANUAL": 0}
 #: ``[mission] source``: the config's own points, the vehicle's mission, a .plan file.
 MISSION_SOURCES = ("local", "vehicle", "plan")
 LOG_LEVELS = ("debug", "info", "warning", "error")
+#: A prior current faster than this is a typo, not a lake (the boat makes about 2 m/s).
+MAX_PRIOR_CURRENT_M_S = 2.0
 
 
 @dataclass(frozen=True)
@@ -146,6 +153,16 @@ class SafetyConfig:
     min_separation_m: float = DEFAULT_MIN_SEPARATION_M
     max_telemetry_age_s: float = 0.3
     ais_max_age_s: float = 10.0
+
+
+@dataclass(frozen=True)
+class CurrentConfig:
+    """``[current]``: the water current given to the MPC. With ``estimate`` the loop runs
+    :class:`~.estimator.CurrentEstimator` on the telemetry and uses its estimate once valid
+    (the prior until then); without it the prior is used throughout."""
+
+    estimate: bool = True
+    prior_enu_m_s: tuple[float, float] = (0.0, 0.0)
 
 
 @dataclass(frozen=True)
@@ -201,6 +218,7 @@ class RuntimeConfig:
     loop: LoopConfig = field(default_factory=LoopConfig)
     solver: SolverConfig = field(default_factory=SolverConfig)
     log: LogConfig = field(default_factory=LogConfig)
+    current: CurrentConfig = field(default_factory=CurrentConfig)
 
     def mission_scenario(
         self, start_state: tuple[float, float, float, float, float, float], origin: GeodeticOrigin
@@ -427,6 +445,17 @@ def _loop(t: Table, period_s: float) -> LoopConfig:
     return cfg
 
 
+def _current(t: Table) -> CurrentConfig:
+    speed_m_s = t.number("prior_speed_m_s", 0.0, minimum=0.0, maximum=MAX_PRIOR_CURRENT_M_S)
+    yaw_rad = course_deg_to_yaw_rad(t.number("prior_toward_deg", 0.0))
+    cfg = CurrentConfig(
+        estimate=t.boolean("estimate", CurrentConfig.estimate),
+        prior_enu_m_s=(speed_m_s * math.cos(yaw_rad), speed_m_s * math.sin(yaw_rad)),
+    )
+    t.finish()
+    return cfg
+
+
 def _solver(t: Table) -> SolverConfig:
     cfg = SolverConfig(t.string("backend", SolverConfig.backend, choices=BACKENDS))
     t.finish()
@@ -462,6 +491,7 @@ def parse_runtime_config(data: dict[str, Any], source: str | Path) -> RuntimeCon
     loop = _loop(t.table("loop"), controller.control_period_s)
     solver = _solver(t.table("solver"))
     log = _log(t.table("log"), base)
+    current = _current(t.table("current"))
     t.finish()
     return RuntimeConfig(
         source=str(p),
@@ -476,6 +506,7 @@ def parse_runtime_config(data: dict[str, Any], source: str | Path) -> RuntimeCon
         loop=loop,
         solver=solver,
         log=log,
+        current=current,
     )
 
 

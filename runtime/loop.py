@@ -58,7 +58,7 @@ import sys
 import threading
 import time
 from collections import Counter, deque
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
@@ -96,11 +96,14 @@ from seadrone.firmware_bridge.telemetry import (
     Telemetry,
     TelemetrySettings,
     VesselState,
+    body_velocity_from_ground,
     ground_velocity_from_body,
 )
+from seadrone.firmware_bridge.vessel import VesselProfile
 
-from .config import RuntimeConfig
+from .config import CurrentConfig, RuntimeConfig
 from .controller import Controller, Vessel
+from .estimator import CurrentEstimator, EstimatorConfig, NavMeasurement
 from .metrics import percentiles_ms, within_goal
 from .scenario import Scenario, Waypoint
 from .solver import STATUS_FALLBACK_NEUTRAL, STATUS_SOLVED, MpcSolver, Plan
@@ -459,6 +462,75 @@ class Traffic:
         return [Vessel(t.x_m, t.y_m, t.vx_m_s, t.vy_m_s, t.radius_m, id=t.id) for t in tracks]
 
 
+class CurrentFeed:
+    """The water current for the MPC (``[current]``): the on-line estimate once it is valid,
+    the configured prior before that or without estimation.
+
+    The estimator takes each position fix once, with the thrust that was on the wire since
+    the previous one (zero while neutral), as ``runtime/estimator.py`` asks."""
+
+    def __init__(self, config: CurrentConfig, profile: VesselProfile) -> None:
+        self.prior_enu_m_s = np.asarray(config.prior_enu_m_s, dtype=float)
+        self.estimator = (
+            CurrentEstimator(profile, EstimatorConfig(initial_current_m_s=config.prior_enu_m_s))
+            if config.estimate
+            else None
+        )
+        self.valid = False
+        self._fix_s = -math.inf
+        self._thrust_n = np.zeros(2)
+
+    def applied(self, thrust_n: Sequence[float] | np.ndarray) -> None:
+        self._thrust_n = np.asarray(thrust_n, dtype=float).copy()
+
+    def update(
+        self,
+        state: VesselState,
+        xy_m: tuple[float, float],
+        ground_enu_m_s: np.ndarray,
+        fix_s: float,
+    ) -> np.ndarray:
+        if self.estimator is None:
+            return self.prior_enu_m_s
+        if fix_s > self._fix_s:
+            self._fix_s = fix_s
+            m = NavMeasurement(
+                fix_s,
+                xy_m[0],
+                xy_m[1],
+                state.yaw_rad,
+                state.r_rad_s,
+                float(ground_enu_m_s[0]),
+                float(ground_enu_m_s[1]),
+            )
+            est = self.estimator.update(m, self._thrust_n)
+            if est.valid != self.valid:
+                emit(
+                    logging.INFO,
+                    "current",
+                    "current estimate valid" if est.valid else "current estimate not valid",
+                    current_enu_m_s=[round(c, 3) for c in est.current_enu_m_s],
+                    sigma_m_s=round(est.current_sigma_m_s, 4),
+                )
+            self.valid = est.valid
+        last = self.estimator.estimate
+        if self.valid and last is not None:
+            return np.asarray(last.current_enu_m_s, dtype=float)
+        return self.prior_enu_m_s
+
+    def summary(self) -> dict[str, Any]:
+        est = self.estimator.estimate if self.estimator is not None else None
+        return {
+            "estimated": self.estimator is not None,
+            "valid": self.valid,
+            "enu_m_s": (
+                [round(c, 4) for c in est.current_enu_m_s]
+                if est is not None and self.valid
+                else [round(float(c), 4) for c in self.prior_enu_m_s]
+            ),
+        }
+
+
 # --- the loop ----------------------------------------------------------------------------
 
 
@@ -514,6 +586,7 @@ class ControlLoop:
         )
         self.traffic = Traffic(telemetry, config.safety.ais_max_age_s)
         self.position_filter = PositionFilter(config.filter)
+        self.current = CurrentFeed(config.current, config.vehicle.profile)
         self.period_s = config.controller.control_period_s
         self.stats = LoopStats()
         self.controller: Controller | None = None
@@ -679,16 +752,19 @@ class ControlLoop:
         raw_xy = (float(x[0]), float(x[1]))
         fix_s = self._position_received_s(state, now_s)
         self._step_fix_s = fix_s
-        x[0], x[1] = self.position_filter.update(
-            x[0], x[1], ground_velocity_from_body(x[3], x[4], x[2]), fix_s, now_s
-        )
+        ground_enu_m_s = ground_velocity_from_body(x[3], x[4], x[2])
+        current_enu_m_s = self.current.update(state, raw_xy, ground_enu_m_s, fix_s)
+        x[0], x[1] = self.position_filter.update(x[0], x[1], ground_enu_m_s, fix_s, now_s)
+        # The MPC's u, v are through the water: over ground less the current.
+        x[3], x[4] = body_velocity_from_ground(ground_enu_m_s, x[2], current_enu_m_s)
         vessels = self.traffic.vessels(now_s, (state.x_m, state.y_m), self.solver.slots)
-        plan = controller.step(x, now_s - self._t0_s, vessels)
+        plan = controller.step(x, now_s - self._t0_s, vessels, current_enu_m_s)
         self._note_solver(plan)
         self.stats.solve_ms.append(plan.solve_ms)
         record.update(
             state=[round(float(v), 4) for v in x],
             fix_xy=[round(v, 3) for v in raw_xy],
+            current_enu_m_s=[round(float(c), 3) for c in current_enu_m_s],
             status=plan.status,
             iterations=plan.iterations,
             ipopt_fallback=plan.fallback_to_ipopt,
@@ -703,6 +779,8 @@ class ControlLoop:
             )
             self._note_neutral(pwm.reason, pwm.detail)
             record["thrust_n"] = [round(float(v), 2) for v in plan.thrust_n]
+            if not pwm.neutral:
+                self.current.applied(plan.thrust_n)
         sent_s = time.monotonic()
         # The command is out: the real-time-iteration backend linearises for the next step
         # now, off the latency path (a no-op for the other backends).
@@ -857,6 +935,7 @@ class ControlLoop:
         self, reason: NeutralReason, detail: str, record: dict[str, Any]
     ) -> GuardedPwm:
         pwm = self.commander.send_neutral(reason)
+        self.current.applied((0.0, 0.0))
         self._note_neutral(reason, detail)
         record.update(neutral=reason, detail=detail, pwm_us=[pwm.port_us, pwm.starboard_us])
         return pwm
@@ -978,6 +1057,7 @@ class ControlLoop:
             "link_down_steps": s.link_down_steps,
             "vehicle_setups": self.session.setups,
             "mission": self._mission_summary(),
+            "current": self.current.summary(),
             "link": {
                 "transport_opens": ls.transport_opens,
                 "transport_losses": ls.transport_losses,

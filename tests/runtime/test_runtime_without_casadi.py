@@ -24,7 +24,14 @@ def pi_venv(tmp_path_factory):
     py = root / "bin" / "python"
     pip = [str(py), "-m", "pip", "install", "-q", "--disable-pip-version-check"]
     subprocess.run(pip + RUNTIME_DEPS + ["setuptools>=68"], check=True)
-    subprocess.run(pip + ["--no-deps", "--no-build-isolation", str(REPO)], check=True, cwd=root)
+    # Installed from what `make deploy` ships (deploy/payload.sh), unpacked outside the
+    # checkout: the Pi's install, and setuptools' build/ folder stays out of the repository.
+    src = root / "payload"
+    src.mkdir()
+    tarball = root / "payload.tar.gz"
+    subprocess.run([str(REPO / "deploy" / "payload.sh"), str(tarball)], check=True)
+    subprocess.run(["tar", "-xzf", str(tarball), "-C", str(src)], check=True)
+    subprocess.run(pip + ["--no-deps", "--no-build-isolation", str(src)], check=True, cwd=root)
     return root
 
 
