@@ -1,20 +1,32 @@
 """Code generation of the fast solver: the same OCP as ``codegen.py``, as plain C + libm.
 
-``generated/seadrone_sqp.c`` holds three CasADi functions and a small ``seadrone_sqp_*`` /
+``generated/seadrone_sqp.c`` holds these CasADi functions and a small ``seadrone_sqp_*`` /
 ``seadrone_rti_*`` API (declared in ``generated/seadrone_sqp.h``):
 
-* ``mpc_sqp``   CasADi's ``sqpmethod`` (exact Hessian of the Lagrangian, L1-merit line
-  search) with the ``qrqp`` active-set QP solver: the full-convergence mode. Two splices make
-  its iteration cap a run-time argument and report whether it stopped on its tolerances
-  (CasADi's generated sqpmethod returns 0 either way).
+* ``mpc_sqp``   CasADi's ``sqpmethod`` (exact Hessian of the Lagrangian plus a small multiple
+  of the identity, L1-merit line search) with the ``qrqp`` active-set QP solver: the
+  full-convergence mode. Two splices make its iteration cap a run-time argument and report
+  whether it stopped on its tolerances (CasADi's generated sqpmethod returns 0 either way).
 * ``rti_data``  at a linearisation point: the Gauss-Newton Hessian 2 J_r' J_r of the cost's
   residuals (convex by construction; the exact one is not, through the heading term and the
   constraints' curvature), the cost gradient, the constraint Jacobian and values.
-* ``rti_qp``    ``qrqp`` on that QP: the real-time-iteration feedback step.
+* ``rti_qp0`` .. ``rti_qpK``  ``qrqp`` on that QP with 0 .. K obstacle slots in it: the
+  real-time-iteration feedback step. An inert slot's slacks are fixed at zero and its rows
+  are unbounded, so it only makes qrqp's KKT system larger (with one slot of five in use,
+  266 + 226 rows instead of 186 + 146); the runtime puts the slots in use first, and the C
+  API gathers that many slots' part of the full QP data into the matching solver and
+  scatters the answer back. All the variants share one linearisation (``rti_data``).
+
+Both work in scaled variables: a thrust enters as ``thrust / thrust_scale_n`` (the scale the
+cost already uses), so a thrust's curvature is of the order of a position's instead of 1e-5
+of it. That is the same NLP (the runtime scales in and out, see ``variable_scale`` in the
+manifest); it only makes qrqp's KKT matrices well conditioned.
 
 qrqp was chosen over the other QP methods CasADi can generate (``osqp`` needs its own
-library; ``qpoases`` is not code-generated): it emits self-contained C, handles the sparse
-KKT system directly and warm-starts from the previous active set.
+library; ``qpoases`` is not code-generated; CasADi's interior-point ``ipqp`` generates plain
+C too, but its LDL factorisation breaks down on the fixed slacks and it cannot use the
+previous active set): it emits self-contained C, handles the sparse KKT system directly and
+warm-starts from the previous active set.
 """
 
 from __future__ import annotations
@@ -22,15 +34,17 @@ from __future__ import annotations
 import hashlib
 import os
 import tempfile
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import casadi as ca
+import numpy as np
 
 from seadrone.generated import GENERATED_DIR
 
 from .codegen import _fill, _splice, _write_atomic
-from .ocp import OcpConfig, build_gauss_newton, load_config
+from .ocp import OcpConfig, ParameterLayout, build_gauss_newton, load_config
 
 NAME = "seadrone_sqp"
 
@@ -44,11 +58,61 @@ def qrqp_options(cfg: OcpConfig) -> dict[str, Any]:
         # An active-set QP that needs more changes than this was warm-started from far
         # away; Ipopt is the better tool then, and a bounded QP keeps the step bounded.
         "max_iter": int(cfg.sqp["qp_max_iter"]),
+        # Ipopt's answer (the first step, and every fallback) has a small positive multiplier
+        # on every bound; qrqp would start with all of them active and drop them one per
+        # iteration (60 iterations instead of 2 on the step after a fallback).
+        "min_lam": float(cfg.sqp["qp_min_lam"]),
     }
 
 
-def sqp_options(cfg: OcpConfig) -> dict[str, Any]:
-    return {
+def variable_scale(cfg: OcpConfig) -> np.ndarray:
+    """``w = scale * w_fast``: thrusts enter the fast solver divided by the cost's thrust scale."""
+    lay = ParameterLayout(cfg.steps, cfg.obstacle_slots)
+    scale = np.ones(lay.n_w)
+    start, size = lay.variable_offsets()["thrusts"]
+    scale[start : start + size] = cfg.thrust_scale_n
+    return scale
+
+
+@dataclass(frozen=True)
+class FastProblem:
+    """The OCP in the fast solver's scaled variables."""
+
+    nlp: dict[str, ca.SX]
+    residuals: ca.SX
+    layout: ParameterLayout
+    scale: np.ndarray
+
+
+def build_fast_problem(cfg: OcpConfig) -> FastProblem:
+    nlp, r, lay = build_gauss_newton(cfg)
+    scale = variable_scale(cfg)
+    w_fast = ca.SX.sym("w", lay.n_w)
+    f, g, r_fast = ca.substitute([nlp["f"], nlp["g"], r], [nlp["x"]], [ca.DM(scale) * w_fast])
+    return FastProblem({"x": w_fast, "p": nlp["p"], "f": f, "g": g}, r_fast, lay, scale)
+
+
+def regularised_hessian(fp: FastProblem, delta: float) -> ca.Function:
+    """The Lagrangian's exact Hessian plus ``delta`` I, sqpmethod's ``hess_lag``.
+
+    The exact Hessian is indefinite (dynamics and separation curvature) and its reduced
+    Hessian can be too, by a little, while the boat swings round an obstacle; qrqp then
+    cycles between adding and dropping one thrust bound until its iteration cap (20 ms
+    for one QP). A small shift keeps every QP strictly convex on its null space; it changes
+    the steps, not the KKT points the iteration converges to.
+    """
+    w, p, g = fp.nlp["x"], fp.nlp["p"], fp.nlp["g"]
+    lam_f = ca.SX.sym("lam_f")
+    lam_g = ca.SX.sym("lam_g", g.shape[0])
+    lag = lam_f * fp.nlp["f"] + ca.dot(lam_g, g)
+    hess = ca.hessian(lag, w)[0] + delta * ca.SX.eye(w.shape[0])
+    return ca.Function(
+        "mpc_sqp_hess", [w, p, lam_f, lam_g], [hess], ["x", "p", "lam_f", "lam_g"], ["hess"]
+    )
+
+
+def sqp_options(cfg: OcpConfig, fp: FastProblem) -> dict[str, Any]:
+    opts: dict[str, Any] = {
         "qpsol": "qrqp",
         "qpsol_options": qrqp_options(cfg),
         "hessian_approximation": "exact",
@@ -60,22 +124,69 @@ def sqp_options(cfg: OcpConfig) -> dict[str, Any]:
         "print_status": False,
         "print_time": False,
         "error_on_fail": False,
+        # The parameters' multipliers are an extra gradient evaluation per solve (a fifth
+        # of a warm solve's time) and nothing uses them.
+        "calc_lam_p": False,
     }
+    delta = float(cfg.sqp["hessian_regularization"])
+    if delta > 0.0:
+        opts["hess_lag"] = regularised_hessian(fp, delta)
+    return opts
 
 
-def build_functions(cfg: OcpConfig) -> tuple[ca.Function, ca.Function, ca.Function]:
-    nlp, r, _ = build_gauss_newton(cfg)
-    sqp = ca.nlpsol("mpc_sqp", "sqpmethod", nlp, sqp_options(cfg))
+@dataclass(frozen=True)
+class QpVariant:
+    """The RTI QP with the first ``slots`` obstacle slots: which entries of the full QP's
+    variables, rows and nonzeros it keeps, and its ``qrqp`` solver."""
+
+    slots: int
+    w_index: list[int]
+    g_index: list[int]
+    h_nz: list[int]
+    jac_nz: list[int]
+    solver: ca.Function
+
+
+def _kept(sp: ca.Sparsity, rows: list[int], cols: list[int]) -> tuple[ca.Sparsity, list[int]]:
+    """Sparsity of ``M[rows, cols]`` and the positions of its nonzeros among ``M``'s."""
+    marks = ca.DM(sp, np.arange(1, sp.nnz() + 1, dtype=float))  # 1-based: no zero to drop
+    sub = marks[rows, cols]
+    return sub.sparsity(), [int(v) - 1 for v in np.array(sub.nonzeros())]
+
+
+def qp_variants(cfg: OcpConfig, h_sp: ca.Sparsity, jac_sp: ca.Sparsity) -> list[QpVariant]:
+    lay = ParameterLayout(cfg.steps, cfg.obstacle_slots)
+    k_slots = cfg.obstacle_slots
+    s0 = lay.variable_offsets()["slacks"][0]
+    r0 = lay.constraint_offsets()["separation"][0]
+    out = []
+    for a in range(k_slots + 1):
+        # Slack S[j, k] is at s0 + j + K k and row (k, j) at r0 + j + K k: slot j fastest.
+        w_idx = list(range(s0)) + [s0 + j + k_slots * k for k in range(cfg.steps) for j in range(a)]
+        g_idx = list(range(r0)) + [r0 + j + k_slots * k for k in range(cfg.steps) for j in range(a)]
+        h_sub, h_nz = _kept(h_sp, w_idx, w_idx)
+        j_sub, j_nz = _kept(jac_sp, g_idx, w_idx)
+        qp = ca.conic(f"rti_qp{a}", "qrqp", {"h": h_sub, "a": j_sub}, qrqp_options(cfg))
+        out.append(QpVariant(a, w_idx, g_idx, h_nz, j_nz, qp))
+    return out
+
+
+def build_functions(
+    cfg: OcpConfig,
+) -> tuple[FastProblem, ca.Function, ca.Function, list[QpVariant]]:
+    fp = build_fast_problem(cfg)
+    nlp = fp.nlp
+    sqp = ca.nlpsol("mpc_sqp", "sqpmethod", nlp, sqp_options(cfg, fp))
     w, p = nlp["x"], nlp["p"]
-    Jr = ca.jacobian(r, w)
+    Jr = ca.jacobian(fp.residuals, w)
     H = 2 * ca.mtimes(Jr.T, Jr)
     grad = ca.gradient(nlp["f"], w)
     Jg = ca.jacobian(nlp["g"], w)
     data = ca.Function(
         "rti_data", [w, p], [H, grad, Jg, nlp["g"]], ["w", "p"], ["h", "grad", "jac_g", "g"]
     )
-    qp = ca.conic("rti_qp", "qrqp", {"h": H.sparsity(), "a": Jg.sparsity()}, qrqp_options(cfg))
-    return sqp, data, qp
+    variants = qp_variants(cfg, H.sparsity(), Jg.sparsity())
+    return fp, sqp, data, variants
 
 
 HOOKS = """
@@ -88,6 +199,10 @@ static int seadrone_sqp_converged = 0;
 API = """
 /* ---- seadrone: the C API (declared in seadrone_sqp.h) ---- */
 #define SEADRONE_SQP_MANIFEST_ID "@ID@"
+#define SEADRONE_N_W @N_W@
+#define SEADRONE_N_G @N_G@
+#define SEADRONE_NNZ_H @NNZ_H@
+#define SEADRONE_NNZ_J @NNZ_J@
 static const casadi_real* seadrone_arg[@SZ_ARG@];
 static casadi_real* seadrone_res[@SZ_RES@];
 static casadi_int seadrone_iw[@SZ_IW@];
@@ -116,27 +231,104 @@ int seadrone_rti_prepare(const double* p, const double* w, double* h, double* gr
   return rti_data(seadrone_arg, seadrone_res, seadrone_iw, seadrone_w, 0);
 }
 
-int seadrone_rti_qp(const double* h, const double* grad, const double* jac_g,
+/* One QP variant per number of obstacle slots in use (design/codegen_fast.py): the
+ * positions of its variables, rows and nonzeros in the full QP. */
+typedef int (*seadrone_qp_fn)(const casadi_real**, casadi_real**, casadi_int*, casadi_real*, int);
+struct seadrone_qp_variant {
+  int n_w, n_g, nnz_h, nnz_j;
+  const int *w, *g, *h, *j;
+  seadrone_qp_fn solve;
+};
+@VARIANT_TABLES@
+static const struct seadrone_qp_variant seadrone_qp_variants[@N_VARIANTS@] = {
+@VARIANT_ROWS@
+};
+static casadi_real seadrone_qp_in[6 * SEADRONE_N_W + 4 * SEADRONE_N_G + SEADRONE_NNZ_H
+                                  + SEADRONE_NNZ_J];
+static casadi_real seadrone_qp_out[2 * SEADRONE_N_W + SEADRONE_N_G];
+
+static void seadrone_gather(const double* from, const int* at, int n, casadi_real* to) {
+  int i;
+  for (i = 0; i < n; ++i) to[i] = from[at[i]];
+}
+
+/* The largest violation of lba <= J dw <= uba and lbx <= dw <= ubx by the answer, measured
+ * on the full QP; NaN when the answer is not finite. */
+static double seadrone_qp_violation(const double* jac_g, const double* lba, const double* uba,
+                                    const double* lbx, const double* ubx, const double* dw) {
+  const casadi_int* sp = rti_data_sparsity_out(2);
+  const casadi_int *colind = sp + 2, *row = sp + 3 + SEADRONE_N_W;
+  static casadi_real jdw[SEADRONE_N_G];
+  double viol = 0.0, v;
+  int i, c, k;
+  for (i = 0; i < SEADRONE_N_G; ++i) jdw[i] = 0.0;
+  for (c = 0; c < SEADRONE_N_W; ++c) {
+    if (!isfinite(dw[c])) return NAN;
+    for (k = (int) colind[c]; k < (int) colind[c + 1]; ++k) jdw[row[k]] += jac_g[k] * dw[c];
+    v = fmax(lbx[c] - dw[c], dw[c] - ubx[c]);
+    if (v > viol) viol = v;
+  }
+  for (i = 0; i < SEADRONE_N_G; ++i) {
+    v = fmax(lba[i] - jdw[i], jdw[i] - uba[i]);
+    if (v > viol) viol = v;
+  }
+  return viol;
+}
+
+int seadrone_rti_qp(int slots, const double* h, const double* grad, const double* jac_g,
                     const double* lba, const double* uba, const double* lbx, const double* ubx,
                     const double* dw0, const double* lam_x0, const double* lam_a0, double* dw,
-                    double* cost, double* lam_a, double* lam_x) {
-  seadrone_arg[0] = h; seadrone_arg[1] = grad; seadrone_arg[2] = jac_g; seadrone_arg[3] = lba;
-  seadrone_arg[4] = uba; seadrone_arg[5] = lbx; seadrone_arg[6] = ubx; seadrone_arg[7] = dw0;
-  seadrone_arg[8] = lam_x0; seadrone_arg[9] = lam_a0;
-  seadrone_res[0] = dw; seadrone_res[1] = cost; seadrone_res[2] = lam_a; seadrone_res[3] = lam_x;
-  return rti_qp(seadrone_arg, seadrone_res, seadrone_iw, seadrone_w, 0);
+                    double* cost, double* lam_a, double* lam_x, double* violation) {
+  const struct seadrone_qp_variant* v;
+  casadi_real *in = seadrone_qp_in, *out = seadrone_qp_out;
+  casadi_real *qh, *qg, *qj, *qlba, *quba, *qlbx, *qubx, *qx0, *qlx0, *qla0, *qx, *qla, *qlx;
+  int i, rc;
+  if (slots < 0 || slots >= @N_VARIANTS@) return -2;
+  v = &seadrone_qp_variants[slots];
+  qh = in; qj = qh + v->nnz_h; qg = qj + v->nnz_j; qlbx = qg + v->n_w; qubx = qlbx + v->n_w;
+  qx0 = qubx + v->n_w; qlx0 = qx0 + v->n_w; qlba = qlx0 + v->n_w; quba = qlba + v->n_g;
+  qla0 = quba + v->n_g;
+  qx = out; qlx = qx + v->n_w; qla = qlx + v->n_w;
+  seadrone_gather(h, v->h, v->nnz_h, qh);
+  seadrone_gather(jac_g, v->j, v->nnz_j, qj);
+  seadrone_gather(grad, v->w, v->n_w, qg);
+  seadrone_gather(lbx, v->w, v->n_w, qlbx);
+  seadrone_gather(ubx, v->w, v->n_w, qubx);
+  seadrone_gather(dw0, v->w, v->n_w, qx0);
+  seadrone_gather(lam_x0, v->w, v->n_w, qlx0);
+  seadrone_gather(lba, v->g, v->n_g, qlba);
+  seadrone_gather(uba, v->g, v->n_g, quba);
+  seadrone_gather(lam_a0, v->g, v->n_g, qla0);
+  seadrone_arg[0] = qh; seadrone_arg[1] = qg; seadrone_arg[2] = qj; seadrone_arg[3] = qlba;
+  seadrone_arg[4] = quba; seadrone_arg[5] = qlbx; seadrone_arg[6] = qubx; seadrone_arg[7] = qx0;
+  seadrone_arg[8] = qlx0; seadrone_arg[9] = qla0; seadrone_arg[10] = 0; seadrone_arg[11] = 0;
+  seadrone_res[0] = qx; seadrone_res[1] = cost; seadrone_res[2] = qla; seadrone_res[3] = qlx;
+  rc = v->solve(seadrone_arg, seadrone_res, seadrone_iw, seadrone_w, 0);
+  /* Slots left out: no step, no row multiplier, and the bound multiplier that makes the
+   * full QP's stationarity hold (their slack is fixed at zero and only the cost sees it). */
+  for (i = 0; i < SEADRONE_N_W; ++i) { dw[i] = 0.0; lam_x[i] = -grad[i]; }
+  for (i = 0; i < SEADRONE_N_G; ++i) lam_a[i] = 0.0;
+  for (i = 0; i < v->n_w; ++i) { dw[v->w[i]] = qx[i]; lam_x[v->w[i]] = qlx[i]; }
+  for (i = 0; i < v->n_g; ++i) lam_a[v->g[i]] = qla[i];
+  *violation = seadrone_qp_violation(jac_g, lba, uba, lbx, ubx, dw);
+  return rc;
 }
-int seadrone_rti_nnz_h(void) { return @NNZ_H@; }
-int seadrone_rti_nnz_jac_g(void) { return @NNZ_J@; }
+int seadrone_rti_nnz_h(void) { return SEADRONE_NNZ_H; }
+int seadrone_rti_nnz_jac_g(void) { return SEADRONE_NNZ_J; }
+int seadrone_rti_max_slots(void) { return @N_VARIANTS@ - 1; }
 const char* seadrone_sqp_manifest_id(void) { return SEADRONE_SQP_MANIFEST_ID; }
 """
 
 HEADER = """/* SeaDrone MPC fast solver API (SQP and real-time iteration), from `make codegen`.
  * Plain C and libm only. One instance per process (static work memory).
+ * Variables are the fast solver's scaled ones (manifest: fast_solver.variable_scale).
  * seadrone_sqp_solve: arrays as seadrone_mpc_solve; returns 0 unless a function evaluation
  * failed; seadrone_sqp_last_converged() says whether it met its tolerances.
  * seadrone_rti_prepare: QP data at w (h[NNZ_H], grad[N_W], jac_g[NNZ_J], g[N_G]).
- * seadrone_rti_qp: solves min 1/2 dw'H dw + grad'dw s.t. lba <= J dw <= uba, lbx <= dw <= ubx.
+ * seadrone_rti_qp: solves min 1/2 dw'H dw + grad'dw s.t. lba <= J dw <= uba, lbx <= dw <= ubx
+ * with the first `slots` obstacle slots in the QP (the others must be inert: slack fixed at
+ * zero, row unbounded); returns qrqp's code (0 solved) and, in *violation, the answer's
+ * largest violation of the full QP's constraints (NaN if it is not finite).
  */
 #define SEADRONE_SQP_NNZ_H @NNZ_H@
 #define SEADRONE_SQP_NNZ_J @NNZ_J@
@@ -149,12 +341,13 @@ int seadrone_sqp_last_iterations(void);
 int seadrone_sqp_last_converged(void);
 int seadrone_rti_prepare(const double* p, const double* w, double* h, double* grad,
                          double* jac_g, double* g);
-int seadrone_rti_qp(const double* h, const double* grad, const double* jac_g,
+int seadrone_rti_qp(int slots, const double* h, const double* grad, const double* jac_g,
                     const double* lba, const double* uba, const double* lbx, const double* ubx,
                     const double* dw0, const double* lam_x0, const double* lam_a0, double* dw,
-                    double* cost, double* lam_a, double* lam_x);
+                    double* cost, double* lam_a, double* lam_x, double* violation);
 int seadrone_rti_nnz_h(void);
 int seadrone_rti_nnz_jac_g(void);
+int seadrone_rti_max_slots(void);
 const char* seadrone_sqp_manifest_id(void);
 /* CasADi's compressed-column sparsity of rti_data's outputs (0 h, 1 grad, 2 jac_g, 3 g):
  * [nrow, ncol, colind[ncol+1], row[nnz]]. */
@@ -162,21 +355,26 @@ const long long* rti_data_sparsity_out(long long i);
 """
 
 
-def generate_fast(out_dir: Path = GENERATED_DIR, cfg: OcpConfig | None = None) -> dict[str, Any]:
-    """Write ``seadrone_sqp.c`` and ``.h``; return the manifest section describing them."""
-    cfg = cfg or load_config()
-    sqp, data, qp = build_functions(cfg)
-    with tempfile.TemporaryDirectory() as tmp:
-        cwd = Path.cwd()
-        try:
-            os.chdir(tmp)
-            cg = ca.CodeGenerator(f"{NAME}.c", {"with_header": False})
-            for f in (sqp, data, qp):
-                cg.add(f)
-            cg.generate()
-        finally:
-            os.chdir(cwd)
-        src = (Path(tmp) / f"{NAME}.c").read_text(encoding="utf-8")
+def _c_array(name: str, values: list[int]) -> str:
+    items = [str(v) for v in values] or ["0"]
+    lines = [",".join(items[i : i + 20]) for i in range(0, len(items), 20)]
+    return f"static const int {name}[{len(items)}] = {{\n" + ",\n".join(lines) + "};\n"
+
+
+def _variant_c(variants: list[QpVariant]) -> tuple[str, str]:
+    tables, rows = [], []
+    for v in variants:
+        a = v.slots
+        for tag, vals in (("w", v.w_index), ("g", v.g_index), ("h", v.h_nz), ("j", v.jac_nz)):
+            tables.append(_c_array(f"seadrone_qp{a}_{tag}", vals))
+        rows.append(
+            f"  {{{len(v.w_index)}, {len(v.g_index)}, {len(v.h_nz)}, {len(v.jac_nz)}, "
+            f"seadrone_qp{a}_w, seadrone_qp{a}_g, seadrone_qp{a}_h, seadrone_qp{a}_j, rti_qp{a}}},"
+        )
+    return "".join(tables), "\n".join(rows)
+
+
+def _splice_hooks(src: str, cfg: OcpConfig) -> str:
     max_iter = int(cfg.sqp["max_iter"])
     src = _splice(
         src, "static int casadi_f0(", _fill(HOOKS, MAXITER=max_iter) + "\nstatic int casadi_f0("
@@ -187,29 +385,51 @@ def generate_fast(out_dir: Path = GENERATED_DIR, cfg: OcpConfig | None = None) -
         "    if (iter_count >= seadrone_sqp_max_iter) break;",
     )
     conv = f"pr_inf < {cfg.sqp['tol_pr']!r} && du_inf < {cfg.sqp['tol_du']!r}) break;"
-    conv_c = conv.replace("1e-06", "1e-06").replace("0.0001", "0.0001")
-    src = _splice(
-        src, conv_c, conv_c.replace(") break;", ") { seadrone_sqp_converged = 1; break; }")
-    )
-    src = _splice(
+    src = _splice(src, conv, conv.replace(") break;", ") { seadrone_sqp_converged = 1; break; }"))
+    return _splice(
         src,
         "    iter_count++;\n",
         "    iter_count++;\n    seadrone_sqp_iterations = (int) iter_count;\n",
     )
-    body_id = hashlib.sha256(src.encode()).hexdigest()[:16]
-    sizes = [(f.sz_arg(), f.sz_res(), f.sz_iw(), f.sz_w()) for f in (sqp, data, qp)]
+
+
+def generate_fast(out_dir: Path = GENERATED_DIR, cfg: OcpConfig | None = None) -> dict[str, Any]:
+    """Write ``seadrone_sqp.c`` and ``.h``; return the manifest section describing them."""
+    cfg = cfg or load_config()
+    fp, sqp, data, variants = build_functions(cfg)
+    functions = [sqp, data] + [v.solver for v in variants]
+    with tempfile.TemporaryDirectory() as tmp:
+        cwd = Path.cwd()
+        try:
+            os.chdir(tmp)
+            cg = ca.CodeGenerator(f"{NAME}.c", {"with_header": False})
+            for f in functions:
+                cg.add(f)
+            cg.generate()
+        finally:
+            os.chdir(cwd)
+        src = (Path(tmp) / f"{NAME}.c").read_text(encoding="utf-8")
+    src = _splice_hooks(src, cfg)
     nnz_h = data.sparsity_out(0).nnz()
     nnz_j = data.sparsity_out(2).nnz()
-    src += _fill(
+    tables, rows = _variant_c(variants)
+    api = _fill(
         API,
-        ID=body_id,
-        SZ_ARG=max(s[0] for s in sizes),
-        SZ_RES=max(s[1] for s in sizes),
-        SZ_IW=max(1, max(s[2] for s in sizes)),
-        SZ_W=max(s[3] for s in sizes),
+        N_W=fp.layout.n_w,
+        N_G=fp.layout.n_g,
+        SZ_ARG=max(f.sz_arg() for f in functions),
+        SZ_RES=max(f.sz_res() for f in functions),
+        SZ_IW=max(1, max(f.sz_iw() for f in functions)),
+        SZ_W=max(f.sz_w() for f in functions),
         NNZ_H=nnz_h,
         NNZ_J=nnz_j,
+        N_VARIANTS=len(variants),
+        VARIANT_TABLES=tables,
+        VARIANT_ROWS=rows,
     )
+    # The id covers everything but itself: CasADi's code, the hooks, the API and its tables.
+    body_id = hashlib.sha256((src + api).encode()).hexdigest()[:16]
+    src += _fill(api, ID=body_id)
     header = _fill(HEADER, NNZ_H=nnz_h, NNZ_J=nnz_j)
     out_dir.mkdir(parents=True, exist_ok=True)
     _write_atomic(out_dir / f"{NAME}.c", src)
@@ -217,9 +437,12 @@ def generate_fast(out_dir: Path = GENERATED_DIR, cfg: OcpConfig | None = None) -
     return {
         "manifest_id": body_id,
         "c_sha256": hashlib.sha256(src.encode()).hexdigest(),
-        "method": "sqpmethod (exact Hessian, L1-merit line search) + qrqp; RTI: qrqp on the "
-        "Gauss-Newton Hessian",
+        "method": "sqpmethod (exact Hessian + regularisation, L1-merit line search) + qrqp; "
+        "RTI: qrqp on the Gauss-Newton Hessian, one QP per number of obstacle slots in use",
         "options": dict(cfg.sqp),
+        # w = scale * w_fast, block by block (blocks not named have scale 1).
+        "variable_scale": {"thrusts": cfg.thrust_scale_n},
         "nnz_h": nnz_h,
         "nnz_jac_g": nnz_j,
+        "qp_sizes": {str(v.slots): [len(v.w_index), len(v.g_index)] for v in variants},
     }

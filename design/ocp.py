@@ -98,6 +98,8 @@ def load_config(path: Path = CONFIG_PATH, **override: Any) -> OcpConfig:
             "qp_max_iter": sq.integer("qp_max_iter", minimum=1),
             "tol_pr": sq.number("tol_pr", positive=True),
             "tol_du": sq.number("tol_du", positive=True),
+            "qp_min_lam": sq.number("qp_min_lam", minimum=0.0),
+            "hessian_regularization": sq.number("hessian_regularization", minimum=0.0),
         },
     )
     for tab in (hz, wt, sc, sq, t):

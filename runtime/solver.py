@@ -43,12 +43,53 @@ BACKENDS = ("ipopt", "sqp", "rti")
 # with before that linearisation is no longer trusted (m, m/s, rad mixed: a coarse guard).
 RTI_PARAMETER_DRIFT = 1.0
 HEADER = GENERATED_DIR / "seadrone_mpc.h"
+NREF = 4  # x, y, yaw, u per reference node (the manifest's reference_fields)
 INERT_OFFSET_M = 1.0e4  # where an unused obstacle slot is parked, relative to the boat
 
 STATUS_SOLVED = "solved"
 STATUS_FALLBACK_SHIFTED = "fallback_shifted"
 STATUS_FALLBACK_NEUTRAL = "fallback_neutral"
 RC_NAMES = {0: "solved", 1: "failed", 2: "limit", -1: "no_memory"}
+
+
+@dataclass(frozen=True)
+class _ShiftMap:
+    """``np.interp`` in time of every node-indexed block of one flat vector, as gathers: entry
+    ``i`` of the shifted vector is ``(a[i1] - a[i0]) / d * c + a[i0]``, ``np.interp``'s own
+    arithmetic (slope times offset plus left value), so the answer is the same to the bit.
+    Entries at or past their block's last node get ``i0 = i1`` (held); others ``c = 0``."""
+
+    i0: np.ndarray
+    i1: np.ndarray
+    c: np.ndarray
+    d: np.ndarray
+
+    @classmethod
+    def build(cls, size: int, blocks: list[tuple[int, int, np.ndarray]], shift: float) -> _ShiftMap:
+        """``blocks``: (offset, columns, node times) of each row-major block to shift."""
+        i0 = np.arange(size)
+        i1 = i0.copy()
+        c = np.zeros(size)
+        d = np.ones(size)
+        for off, cols, t in blocks:
+            rows = len(t)
+            at = t + shift
+            j = np.minimum(np.searchsorted(t, at, side="right") - 1, rows - 2)
+            held = at >= t[-1]
+            for r in range(rows):
+                idx = off + r * cols + np.arange(cols)
+                if held[r]:
+                    i0[idx] = i1[idx] = off + (rows - 1) * cols + np.arange(cols)
+                else:
+                    i0[idx] = off + j[r] * cols + np.arange(cols)
+                    i1[idx] = i0[idx] + cols
+                    c[idx] = at[r] - t[j[r]]
+                    d[idx] = t[j[r] + 1] - t[j[r]]
+        return cls(i0, i1, c, d)
+
+    def apply(self, a: np.ndarray) -> np.ndarray:
+        a0 = a[self.i0]
+        return (a[self.i1] - a0) / self.d * self.c + a0
 
 
 @dataclass(frozen=True)
@@ -109,6 +150,7 @@ class MpcSolver:
     _warm: WarmStart | None = None
     _last_good: WarmStart | None = None
     _prepared_p: np.ndarray | None = None
+    _active_slots: int = 0  # obstacle slots in use this step (they come first)
 
     @classmethod
     def load(
@@ -163,12 +205,31 @@ class MpcSolver:
             fast = FastSolver.load(man, fast_path)
         solver = cls(man, profile, lib, ffi, w, backend, fast)
         solver._alloc()
+        solver._warm_up_fast()
         return solver
+
+    def _warm_up_fast(self) -> None:
+        """One throw-away call of each fast entry point on a problem at rest (no obstacle,
+        zero reference), so the first control step does not pay for paging in the
+        library's code and touching its work memory: load time, not a step."""
+        if self.fast is None:
+            return
+        state = np.zeros(6)
+        p = self._pack(state, np.zeros((self.steps + 1, NREF)), (), np.zeros(2), np.zeros(2))
+        guess = self._cold_guess(state)
+        self.fast.warm_up(p, guess, self._lbw, self._ubw, self._lbg, self._ubg)
+        self.reset()
 
     # ---- set-up -------------------------------------------------------------------------
     def _alloc(self) -> None:
         m = self.manifest
         n_w, n_g = m.dim("n_w"), m.dim("n_g")
+        # Block slices, looked up once: a step uses them a few dozen times.
+        self._blk = {
+            (section, name): m.block(section, name)
+            for section in ("variables", "constraints", "parameters")
+            for name in m.data[section]
+        }
         self._lbw = np.full(n_w, -INF)
         self._ubw = np.full(n_w, INF)
         lo, hi = self.profile.thrust_limits_n
@@ -191,6 +252,10 @@ class MpcSolver:
         self._drift[m.block("parameters", "obstacles")] = True
         self._p[m.block("parameters", "model")] = self.profile.model_vector()
         self._p[m.block("parameters", "weights")] = [self.weights[k] for k in m.data["weights"]]
+        self._t_nodes = np.arange(m.steps + 1) * m.step_s
+        self._thrust_lo, self._thrust_hi = (float(v) for v in self.profile.thrust_limits_n)
+        self._inert_for = -1  # the slot count the inert bounds below were last set for
+        self._shift_cache: dict[float, tuple[_ShiftMap, _ShiftMap, _ShiftMap, _ShiftMap]] = {}
 
     @property
     def steps(self) -> int:
@@ -221,11 +286,11 @@ class MpcSolver:
         previous_thrust: np.ndarray,
         current: np.ndarray,
     ) -> np.ndarray:
-        m, p = self.manifest, self._p
-        p[m.block("parameters", "x0")] = state
-        p[m.block("parameters", "reference")] = references.reshape(-1)
-        p[m.block("parameters", "thrust_prev")] = previous_thrust
-        p[m.block("parameters", "current")] = current
+        b, p = self._blk, self._p
+        p[b["parameters", "x0"]] = state
+        p[b["parameters", "reference"]] = references.reshape(-1)
+        p[b["parameters", "thrust_prev"]] = previous_thrust
+        p[b["parameters", "current"]] = current
         obs = np.zeros((self.slots, 5))
         obs[:, 0] = state[0] + INERT_OFFSET_M
         obs[:, 1] = state[1] + INERT_OFFSET_M
@@ -234,23 +299,24 @@ class MpcSolver:
         )[: self.slots]
         for j, o in enumerate(chosen):
             obs[j] = (o.x_m, o.y_m, o.vx_m_s, o.vy_m_s, o.clearance_m)
-        p[m.block("parameters", "obstacles")] = obs.reshape(-1)
+        p[b["parameters", "obstacles"]] = obs.reshape(-1)
         # Inert slots leave the problem: their slacks are fixed at zero (Ipopt then drops
         # them) and their separation rows lose their bound, so they cost no barrier terms.
-        active = np.zeros(self.slots, dtype=bool)
-        active[: len(chosen)] = True
-        act = np.tile(active, self.steps)
-        sl = m.block("variables", "slacks")
-        self._ubw[sl] = np.where(act, INF, 0.0)
-        sep = m.block("constraints", "separation")
-        self._lbg[sep] = np.where(act, 0.0, -INF)
+        self._active_slots = len(chosen)
+        if self._inert_for != len(chosen):  # the bounds only change with the slot count
+            active = np.zeros(self.slots, dtype=bool)
+            active[: len(chosen)] = True
+            act = np.tile(active, self.steps)
+            self._ubw[b["variables", "slacks"]] = np.where(act, INF, 0.0)
+            self._lbg[b["constraints", "separation"]] = np.where(act, 0.0, -INF)
+            self._inert_for = len(chosen)
         return p
 
     def _split(self, w: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        m = self.manifest
-        X = w[m.block("variables", "states")].reshape(self.steps + 1, 6)
-        U = w[m.block("variables", "thrusts")].reshape(self.steps, 2)
-        S = w[m.block("variables", "slacks")].reshape(self.steps, self.slots)
+        b, n = self._blk, self.steps
+        X = w[b["variables", "states"]].reshape(n + 1, 6)
+        U = w[b["variables", "thrusts"]].reshape(n, 2)
+        S = w[b["variables", "slacks"]].reshape(n, self.slots)
         return X, U, S
 
     def _cold_guess(self, state: np.ndarray) -> WarmStart:
@@ -262,41 +328,48 @@ class MpcSolver:
         w[m.block("variables", "states")] = X.reshape(-1)
         return WarmStart(w, np.zeros(m.dim("n_w")), np.zeros(m.dim("n_g")))
 
+    def _shift_maps(self, elapsed_s: float) -> tuple[_ShiftMap, _ShiftMap, _ShiftMap, _ShiftMap]:
+        """The maps that shift ``w``, ``lam_w``, ``lam_g`` and the reference by ``elapsed_s``
+        (built once per distinct shift: a loop uses one or two)."""
+        maps = self._shift_cache.get(elapsed_s)
+        if maps is None:
+            b, t = self._blk, self._t_nodes
+            k = self.manifest.slots
+            # States and dynamics rows at nodes 0..N, thrusts at 0..N-1, slacks and
+            # separation rows at 1..N.
+            var_blocks = [
+                (b["variables", "states"].start, 6, t),
+                (b["variables", "thrusts"].start, 2, t[:-1]),
+                (b["variables", "slacks"].start, k, t[1:]),
+            ]
+            con_blocks = [
+                (b["constraints", "dynamics"].start, 6, t),
+                (b["constraints", "separation"].start, k, t[1:]),
+            ]
+            n_w, n_g = self.manifest.dim("n_w"), self.manifest.dim("n_g")
+            w_map = _ShiftMap.build(n_w, var_blocks, elapsed_s)
+            # A state's bound multiplier is zero (states are free) and stays where it is.
+            lam_w_map = _ShiftMap.build(n_w, var_blocks[1:], elapsed_s)
+            ref_map = _ShiftMap.build(NREF * (len(t)), [(0, NREF, t)], elapsed_s)
+            maps = (w_map, lam_w_map, _ShiftMap.build(n_g, con_blocks, elapsed_s), ref_map)
+            if len(self._shift_cache) > 8:
+                self._shift_cache.clear()
+            self._shift_cache[elapsed_s] = maps
+        return maps
+
     def _shifted(self, ws: WarmStart, elapsed_s: float, state: np.ndarray | None) -> WarmStart:
         """The stored solution moved forward by ``elapsed_s`` (linear interpolation between
         nodes, the last node held), with its yaw unwrapped onto the measured yaw."""
-        m = self.manifest
-        n, dt = self.steps, self.step_s
-        t_nodes = np.arange(n + 1) * dt
-        X, U, S = (a.copy() for a in self._split(ws.w))
-        q = t_nodes + elapsed_s
-
-        def interp_rows(arr: np.ndarray, t: np.ndarray, at: np.ndarray) -> np.ndarray:
-            return np.stack([np.interp(at, t, arr[:, i]) for i in range(arr.shape[1])], axis=1)
-
-        Xs = interp_rows(X, t_nodes, q)
-        Us = interp_rows(U, t_nodes[:-1], q[:-1])
-        Ss = interp_rows(S, t_nodes[1:], q[1:])
+        w_map, lam_w_map, lam_g_map, _ = self._shift_maps(elapsed_s)
+        w = w_map.apply(ws.w)
         if state is not None:
-            turns = np.round((Xs[0, 2] - state[2]) / (2 * np.pi))
-            Xs[:, 2] -= turns * 2 * np.pi
-            Xs[0] = state
-        w = np.concatenate([Xs.reshape(-1), Us.reshape(-1), Ss.reshape(-1)])
-        lam_w = ws.lam_w.copy()
-        lam_g = ws.lam_g.copy()
-        dyn = m.block("constraints", "dynamics")
-        Ld = lam_g[dyn].reshape(n + 1, 6)
-        lam_g[dyn] = interp_rows(Ld, t_nodes, q).reshape(-1)
-        sep = m.block("constraints", "separation")
-        Ls = lam_g[sep].reshape(n, self.slots)
-        lam_g[sep] = interp_rows(Ls, t_nodes[1:], q[1:]).reshape(-1)
-        thr = m.block("variables", "thrusts")
-        Lu = lam_w[thr].reshape(n, 2)
-        lam_w[thr] = interp_rows(Lu, t_nodes[:-1], q[:-1]).reshape(-1)
-        sl = m.block("variables", "slacks")
-        Lsl = lam_w[sl].reshape(n, self.slots)
-        lam_w[sl] = interp_rows(Lsl, t_nodes[1:], q[1:]).reshape(-1)
-        return WarmStart(w, lam_w, lam_g, ws.age_s + elapsed_s)
+            X = w[self._blk["variables", "states"]].reshape(-1, 6)
+            turns = round(float(X[0, 2] - state[2]) / (2 * math.pi))
+            X[:, 2] -= turns * 2 * np.pi
+            X[0] = state
+        return WarmStart(
+            w, lam_w_map.apply(ws.lam_w), lam_g_map.apply(ws.lam_g), ws.age_s + elapsed_s
+        )
 
     # ---- solving ------------------------------------------------------------------------
     def _call(self, warm: bool, p: np.ndarray, guess: WarmStart) -> int:
@@ -344,13 +417,13 @@ class MpcSolver:
         u_prev = np.asarray(previous_thrust, dtype=float).reshape(-1)
         cur = np.asarray(current_enu_m_s, dtype=float).reshape(-1)
         problems = []
-        if x.shape != (6,) or not np.all(np.isfinite(x)):
+        if x.shape != (6,) or not np.isfinite(x).all():
             problems.append(f"state must be 6 finite numbers, got {x}")
-        if ref.shape != (self.steps + 1, 4) or not np.all(np.isfinite(ref)):
+        if ref.shape != (self.steps + 1, 4) or not np.isfinite(ref).all():
             problems.append(f"references must be finite, shape {(self.steps + 1, 4)}")
-        if u_prev.shape != (2,) or not np.all(np.isfinite(u_prev)):
+        if u_prev.shape != (2,) or not np.isfinite(u_prev).all():
             problems.append("previous thrust must be 2 finite numbers")
-        if cur.shape != (2,) or not np.all(np.isfinite(cur)):
+        if cur.shape != (2,) or not np.isfinite(cur).all():
             problems.append("current must be 2 finite numbers")
         for i, o in enumerate(obstacles):
             vals = (o.x_m, o.y_m, o.vx_m_s, o.vy_m_s, o.clearance_m)
@@ -397,13 +470,13 @@ class MpcSolver:
             return self.fast.sqp(p, guess, self._lbw, self._ubw, self._lbg, self._ubg)
         if not self.fast.prepared or self._prepared_p is None:
             return None
-        drift = float(np.max(np.abs(p[self._drift] - self._prepared_p[self._drift])))
+        drift = float(np.abs(p[self._drift] - self._prepared_p[self._drift]).max())
         if drift > RTI_PARAMETER_DRIFT:
             # The reference or an obstacle jumped (a new waypoint, a new vessel): the prepared
             # linearisation is stale, so linearise again now with the real parameters. This
             # step then costs a preparation as well as the QP, still far less than Ipopt.
             self.fast.prepare(p, self._shifted(self._warm, elapsed_s, x))
-        return self.fast.feedback(x, self._lbw, self._ubw, self._lbg, self._ubg)
+        return self.fast.feedback(x, self._lbw, self._ubw, self._lbg, self._ubg, self._active_slots)
 
     def _accept_fast(self, t0: float, answer: FastAnswer) -> Plan:
         return self._accept_solution(
@@ -423,25 +496,18 @@ class MpcSolver:
         if self.backend != "rti" or self.fast is None or self._warm is None:
             return
         t0 = time.perf_counter()
-        m = self.manifest
+        b = self._blk
         p = self._p.copy()
-        n, dt = self.steps, self.step_s
-        t_nodes = np.arange(n + 1) * dt
-        ref = p[m.block("parameters", "reference")].reshape(n + 1, 4).copy()
-        ref_yaw = np.unwrap(ref[:, 2])
-        q = t_nodes + elapsed_s
-        shifted = np.stack(
-            [np.interp(q, t_nodes, c) for c in (ref[:, 0], ref[:, 1], ref_yaw, ref[:, 3])], 1
-        )
-        p[m.block("parameters", "reference")] = shifted.reshape(-1)
-        obs = p[m.block("parameters", "obstacles")].reshape(self.slots, 5).copy()
+        ref = p[b["parameters", "reference"]].reshape(-1, NREF)  # a view into p
+        ref[:, 2] = np.unwrap(ref[:, 2])
+        p[b["parameters", "reference"]] = self._shift_maps(elapsed_s)[3].apply(ref.reshape(-1))
+        obs = p[b["parameters", "obstacles"]].reshape(self.slots, 5)  # a view into p
         obs[:, 0] += obs[:, 2] * elapsed_s
         obs[:, 1] += obs[:, 3] * elapsed_s
-        p[m.block("parameters", "obstacles")] = obs.reshape(-1)
-        X, U, _ = self._split(self._warm.w)
-        p[m.block("parameters", "thrust_prev")] = U[0]
+        _, U, _ = self._split(self._warm.w)
+        p[b["parameters", "thrust_prev"]] = U[0]
         ws = self._shifted(self._warm, elapsed_s, None)
-        p[m.block("parameters", "x0")] = ws.w[:6]
+        p[b["parameters", "x0"]] = ws.w[:6]
         self.fast.prepare(p, ws)
         self._prepared_p = p
         self.last_prepare_ms = (time.perf_counter() - t0) * 1e3
@@ -470,7 +536,7 @@ class MpcSolver:
     ) -> Plan:
         """A solved step: keep it as the warm start and the last good plan, return the plan."""
         X, U, S = self._split(ws.w)
-        U = np.clip(U, *self.profile.thrust_limits_n)
+        U = np.minimum(np.maximum(U, self._thrust_lo), self._thrust_hi)
         self._warm = ws
         self._last_good = ws
         return Plan(

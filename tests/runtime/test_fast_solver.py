@@ -88,6 +88,25 @@ def test_the_ipopt_solution_is_a_fixed_point_of_the_real_time_iteration(ipopt, r
     np.testing.assert_allclose(U_rti, U_ip, atol=0.5)  # newtons out of hundreds
 
 
+def test_the_rti_qp_with_only_the_slots_in_use_is_the_full_qp(ipopt, rti):
+    """One obstacle of five slots: the QP without the four inert slots (what feedback solves)
+    gives the full QP's answer, and multipliers that satisfy the full QP's stationarity."""
+    state, ref, obs, _ = solved_reference(ipopt)
+    rti.reset()
+    rti.solve(state, ref, obs, previous_thrust=(80.0, 90.0))  # cold: Ipopt
+    assert rti._active_slots == 1 < rti.slots
+    answers = []
+    for slots in (1, rti.slots):
+        rti.prepare_next(0.1)
+        fb = rti.fast.feedback(state, rti._lbw, rti._ubw, rti._lbg, rti._ubg, slots)
+        assert fb.ok, fb.reason
+        answers.append((fb.w.copy(), fb.lam_w.copy(), fb.lam_g.copy()))
+    (w1, lw1, lg1), (w5, lw5, lg5) = answers
+    np.testing.assert_allclose(w1, w5, rtol=1e-7, atol=1e-7)
+    np.testing.assert_allclose(lg1, lg5, rtol=1e-6, atol=1e-6)
+    np.testing.assert_allclose(lw1, lw5, rtol=1e-6, atol=1e-6)
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("backend", ["sqp", "rti"])
 @pytest.mark.parametrize(

@@ -1,0 +1,98 @@
+"""The fast solver's design stage: its scaled NLP is the OCP itself, its Hessian is the exact
+one shifted by the configured regularisation, and every RTI QP variant is the full QP with
+the inert slots taken out."""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from seadrone.design.codegen_fast import (
+    build_fast_problem,
+    qp_variants,
+    regularised_hessian,
+    variable_scale,
+)
+from seadrone.design.ocp import build_nlp, load_config
+
+
+@pytest.fixture(scope="module")
+def cfg():
+    return load_config()
+
+
+@pytest.fixture(scope="module")
+def fast(cfg):
+    return build_fast_problem(cfg)
+
+
+def _point(n: int, seed: int) -> np.ndarray:
+    return np.random.default_rng(seed).normal(size=n)
+
+
+def test_the_scaled_problem_is_the_ocp_in_other_units(cfg, fast):
+    nlp, lay = build_nlp(cfg)
+    assert fast.layout == lay
+    start, size = lay.variable_offsets()["thrusts"]
+    assert np.all(fast.scale[start : start + size] == cfg.thrust_scale_n)
+    assert np.count_nonzero(fast.scale != 1.0) == size
+    fg = ca.Function("fg", [nlp["x"], nlp["p"]], [nlp["f"], nlp["g"]])
+    fg_fast = ca.Function("fg_fast", [fast.nlp["x"], fast.nlp["p"]], [fast.nlp["f"], fast.nlp["g"]])
+    p = np.abs(_point(lay.n_p, 1)) + 0.1  # positive masses, weights, clearances
+    w_fast = _point(lay.n_w, 2)
+    f0, g0 = fg(w_fast * fast.scale, p)
+    f1, g1 = fg_fast(w_fast, p)
+    assert float(f1) == pytest.approx(float(f0), rel=1e-12)
+    np.testing.assert_allclose(np.array(g1), np.array(g0), rtol=1e-12, atol=1e-12)
+
+
+def test_the_thrust_scale_is_the_costs(cfg):
+    assert set(variable_scale(cfg)) == {1.0, cfg.thrust_scale_n}
+
+
+def test_the_sqp_hessian_is_the_exact_one_plus_the_regularisation(fast):
+    delta = 0.25
+    hess = regularised_hessian(fast, delta)
+    w, p, g = fast.nlp["x"], fast.nlp["p"], fast.nlp["g"]
+    lam_g = ca.SX.sym("lam_g", g.shape[0])
+    exact = ca.Function(
+        "exact", [w, p, lam_g], [ca.hessian(fast.nlp["f"] + ca.dot(lam_g, g), w)[0]]
+    )
+    n_w, n_g, n_p = w.shape[0], g.shape[0], p.shape[0]
+    args = (_point(n_w, 3), np.abs(_point(n_p, 4)) + 0.1, _point(n_g, 5))
+    np.testing.assert_allclose(
+        np.array(hess(args[0], args[1], 1.0, args[2])),
+        np.array(exact(*args)) + delta * np.eye(n_w),
+        rtol=1e-12,
+        atol=1e-9,
+    )
+
+
+def test_each_rti_qp_variant_keeps_the_first_slots_and_drops_the_rest(cfg, fast):
+    w = fast.nlp["x"]
+    jr = ca.jacobian(fast.residuals, w)
+    h_sp = (2 * ca.mtimes(jr.T, jr)).sparsity()
+    jac_sp = ca.jacobian(fast.nlp["g"], w).sparsity()
+    variants = qp_variants(cfg, h_sp, jac_sp)
+    k, n = cfg.obstacle_slots, cfg.steps
+    assert [v.slots for v in variants] == list(range(k + 1))
+    lay = fast.layout
+    s0 = lay.variable_offsets()["slacks"][0]
+    r0 = lay.constraint_offsets()["separation"][0]
+    full = variants[-1]
+    assert full.w_index == list(range(lay.n_w)) and full.g_index == list(range(lay.n_g))
+    assert full.h_nz == list(range(h_sp.nnz())) and full.jac_nz == list(range(jac_sp.nnz()))
+    h_vals = np.arange(1.0, h_sp.nnz() + 1)
+    j_vals = np.arange(1.0, jac_sp.nnz() + 1)
+    H = np.array(ca.DM(h_sp, h_vals))
+    J = np.array(ca.DM(jac_sp, j_vals))
+    for v in variants:
+        assert len(v.w_index) == s0 + v.slots * n and len(v.g_index) == r0 + v.slots * n
+        slots_kept = {(i - s0) % k for i in v.w_index if i >= s0}
+        assert slots_kept == set(range(v.slots))
+        # The gathered nonzeros rebuild exactly the kept rows and columns.
+        sub_h = np.array(ca.DM(v.solver.sparsity_in(0), h_vals[v.h_nz]))
+        sub_j = np.array(ca.DM(v.solver.sparsity_in(2), j_vals[v.jac_nz]))
+        np.testing.assert_array_equal(sub_h, H[np.ix_(v.w_index, v.w_index)])
+        np.testing.assert_array_equal(sub_j, J[np.ix_(v.g_index, v.w_index)])
