@@ -73,8 +73,9 @@ import numpy as np
 from seadrone.firmware_bridge.plant import Plant, vessel_derivatives
 from seadrone.firmware_bridge.vessel import VesselProfile
 
+from .controller import scenario_guidance_config
 from .estimator import NavMeasurement
-from .guidance import DEFAULT_CRUISE_SPEED_M_S, GuidanceConfig, RouteGuidance
+from .guidance import GuidanceConfig, RouteGuidance
 from .metrics import History, result_json
 from .scenario import Scenario
 
@@ -114,10 +115,11 @@ class BaselineConfig:
         (steady running; in turns the sideslip is the hull skidding, not the current).
     approach_speed_min_m_s: floor of the speed setpoint until arrival (the route's speed
         profile is 0 at the goal; the navigator must still get inside its arrival radius).
-    arrival_radius_m: the run ends (the boat "arrives", thrust neutral) within this of the
-        last waypoint; the MPC's guidance uses the same radius to switch to pose keeping.
-    cruise_speed_m_s, accel_m_s2, decel_m_s2, corner_speed_ratio_min: the speed profile,
-        shared with the MPC's guidance so both run the route at the same speed.
+    guidance_config: the route's path and speed profile (corner fillets, speeds, accel_m_s2
+        for the setpoint's rate limit, arrival_radius_m: the run ends, thrust neutral,
+        within this of the last waypoint). The MPC's guidance takes the same settings from
+        the scenario's ``[controller]``, so both controllers fly the same path at the same
+        speed (:func:`simulate_baseline` passes them on).
     """
 
     control_period_s: float = 0.1
@@ -136,20 +138,10 @@ class BaselineConfig:
     crab_limit_deg: float = 35.0
     crab_max_yaw_rate_deg_s: float = 3.0
     approach_speed_min_m_s: float = 0.3
-    arrival_radius_m: float = 1.5
-    cruise_speed_m_s: float = DEFAULT_CRUISE_SPEED_M_S
-    accel_m_s2: float = 0.3
-    decel_m_s2: float = 0.2
-    corner_speed_ratio_min: float = 0.3
+    guidance_config: GuidanceConfig = field(default_factory=GuidanceConfig)
 
     def guidance(self) -> GuidanceConfig:
-        return GuidanceConfig(
-            cruise_speed_m_s=self.cruise_speed_m_s,
-            accel_m_s2=self.accel_m_s2,
-            decel_m_s2=self.decel_m_s2,
-            corner_speed_ratio_min=self.corner_speed_ratio_min,
-            arrival_radius_m=self.arrival_radius_m,
-        )
+        return self.guidance_config
 
 
 @dataclass(frozen=True)
@@ -218,6 +210,7 @@ class LosBaseline:
         """One control step from what the boat measures (position, yaw, yaw rate, GNSS
         velocity over ground). Non-finite input gives neutral thrust (and no integration)."""
         cfg = self.config
+        route_cfg = cfg.guidance_config
         if not m.finite() or not m.has_velocity():
             return BaselineCommand(np.zeros(2), math.nan, math.nan, 0.0, math.nan, math.nan, False)
         dt = cfg.control_period_s if self._last_t_s is None else m.t_s - self._last_t_s
@@ -233,8 +226,8 @@ class LosBaseline:
         # Near the goal in space *and* along the route: a loop that ends where it starts
         # (the figure of eight) has not arrived at its start.
         arrived = (
-            math.hypot(gx - m.x_m, gy - m.y_m) <= cfg.arrival_radius_m
-            and prog.remaining_m <= cfg.arrival_radius_m
+            math.hypot(gx - m.x_m, gy - m.y_m) <= route_cfg.arrival_radius_m
+            and prog.remaining_m <= route_cfg.arrival_radius_m
         )
         if arrived:
             return BaselineCommand(
@@ -254,10 +247,11 @@ class LosBaseline:
         # across the path by kappa * y_int, which settles where the current's push is
         # balanced; the update's denominator stops it winding up while e is large.
         e = prog.cross_track_m
-        if prog.leg != self._leg:
+        if prog.route_leg != self._leg:
             # A new leg has a new cross-track direction: what was learnt against the current
-            # on the old one points the wrong way here.
-            self._leg, self._los_int_m = prog.leg, 0.0
+            # on the old one points the wrong way here. (The route's leg, switching in the
+            # middle of a fillet, not the path segment, which changes at every chord.)
+            self._leg, self._los_int_m = prog.route_leg, 0.0
         if cfg.los_integral_gain > 0.0:
             shifted = e + cfg.los_integral_gain * self._los_int_m
             self._los_int_m += dt * cfg.lookahead_m * e / (cfg.lookahead_m**2 + shifted**2)
@@ -283,7 +277,7 @@ class LosBaseline:
         # The speed profile stops at the goal; a waypoint navigator keeps creeping until it
         # is inside its arrival radius, so the setpoint never drops below the approach speed.
         target = max(self.guidance.speed_at(prog.along_m), cfg.approach_speed_min_m_s)
-        self._speed_sp_m_s = min(target, self._speed_sp_m_s + cfg.accel_m_s2 * dt)
+        self._speed_sp_m_s = min(target, self._speed_sp_m_s + route_cfg.accel_m_s2 * dt)
         # Speed over ground along the bow (signed), not |v_g|: a boat pushed backwards must
         # read as slower than the setpoint, never as faster.
         speed_fwd = vge * math.cos(m.yaw_rad) + vgn * math.sin(m.yaw_rad)
@@ -326,19 +320,25 @@ def measure(state: np.ndarray, current_enu_m_s: Sequence[float], t_s: float) -> 
     )
 
 
-def _corner_arcs_m(guidance: RouteGuidance, min_turn_deg: float) -> list[float]:
-    """Arc length of every interior vertex whose turn is at least ``min_turn_deg``."""
-    pts = guidance.points
-    d = np.diff(pts, axis=0)
-    lengths = np.hypot(d[:, 0], d[:, 1])
-    cum = np.concatenate([[0.0], np.cumsum(lengths)])
-    heads = np.arctan2(d[:, 1], d[:, 0])
-    out = []
-    for i in range(1, len(pts) - 1):
-        turn = abs(math.remainder(float(heads[i] - heads[i - 1]), 2.0 * math.pi))
-        if math.degrees(turn) >= min_turn_deg:
-            out.append(float(cum[i]))
-    return out
+def _turn_spans_m(guidance: RouteGuidance, min_turn_deg: float) -> list[tuple[float, float]]:
+    """Path arc lengths (start, end) of every turn of at least ``min_turn_deg``: a fillet's
+    arc, or the vertex of a corner left sharp."""
+    return [
+        (c.start_m, c.end_m)
+        for c in guidance.path.corners
+        if math.degrees(abs(c.turn_rad)) >= min_turn_deg
+    ]
+
+
+def _route_distance_m(route_xy: np.ndarray, route_leg: int, x_m: float, y_m: float) -> float:
+    """Distance from the route as given (its polyline, corners sharp), over the legs before,
+    at and after ``route_leg`` (not the whole route: a figure of eight crosses itself)."""
+    lo, hi = max(route_leg - 1, 0), min(route_leg + 2, len(route_xy) - 1)
+    a, ab = route_xy[lo:hi], np.diff(route_xy[lo : hi + 1], axis=0)
+    rel = np.array([x_m, y_m]) - a
+    t = np.clip(np.einsum("ij,ij->i", rel, ab) / np.einsum("ij,ij->i", ab, ab), 0.0, 1.0)
+    gap = rel - t[:, None] * ab
+    return float(np.min(np.hypot(gap[:, 0], gap[:, 1])))
 
 
 def path_following_metrics(
@@ -353,25 +353,41 @@ def path_following_metrics(
     The recorded states are replayed through a fresh ``RouteGuidance`` of the scenario's
     route (``reference`` to advance the progress exactly as the controller loop does, then
     ``progress`` for the cross-track error), so the MPC's ``History`` and the baseline's are
-    scored by the same code. A sample is on a *straight leg* when its progress is more than
-    ``corner_margin_m`` from every vertex turning by ``corner_min_turn_deg`` or more (a
-    gently curved polyline such as the figure of eight is straight throughout), and it is
-    not in the final ``corner_margin_m`` (the stop).
+    scored by the same code. ``guidance_config`` defaults to the scenario's ``[controller]``
+    settings, which is what ``simulate`` and :func:`simulate_baseline` fly.
+
+    Cross-track error is measured against the *path*, the route with its corners rounded,
+    which is what both controllers are asked to follow. On a survey the legs are the survey
+    and the turns are between them: on a straight leg the path is the route's own line, so
+    the straight-leg figures are the distance from the survey line; in a turn, the distance
+    from the route as given would mostly measure the fillet the guidance chose, not how
+    well the boat follows it. That distance is reported too, as ``max_route_deviation_m``
+    (the furthest the boat was from the route's polyline, corners sharp: the fillets' cut
+    plus the tracking error).
+
+    A sample is on a *straight leg* when its progress is more than ``corner_margin_m`` from
+    every turn of ``corner_min_turn_deg`` or more (a fillet's arc, or a sharp corner's
+    vertex; a gently curved polyline such as the figure of eight is straight throughout),
+    and it is not in the final ``corner_margin_m`` (the stop).
 
     Keys: mean_cross_track_m, max_cross_track_m (all samples); mean_cross_track_straight_m,
     max_cross_track_straight_m; mean_speed_straight_m_s (through the water, u) and
-    mean_speed_over_ground_straight_m_s; straight_fraction.
+    mean_speed_over_ground_straight_m_s; straight_fraction; max_route_deviation_m.
     """
-    guidance = route_guidance(scenario, guidance_config or GuidanceConfig())
-    corners = _corner_arcs_m(guidance, corner_min_turn_deg)
+    cfg = guidance_config or scenario_guidance_config(scenario)
+    guidance = route_guidance(scenario, cfg)
+    turns = _turn_spans_m(guidance, corner_min_turn_deg)
     cur = scenario.current_enu_m_s
-    cross, straight, speed_u, speed_g = [], [], [], []
+    cross, deviation, straight, speed_u, speed_g = [], [], [], [], []
     for st in history.states:
-        guidance.reference(st, 0, 0.1)
-        prog = guidance.progress(float(st[0]), float(st[1]))
+        x, y = float(st[0]), float(st[1])
+        guidance.reference(st, 0, 0.0)  # advances the progress; its one node is not used
+        prog = guidance.progress(x, y)
         cross.append(abs(prog.cross_track_m))
+        deviation.append(_route_distance_m(guidance.route_points, prog.route_leg, x, y))
         on_leg = prog.remaining_m > corner_margin_m and all(
-            abs(prog.along_m - c) > corner_margin_m for c in corners
+            prog.along_m < start - corner_margin_m or prog.along_m > end + corner_margin_m
+            for start, end in turns
         )
         straight.append(on_leg)
         m = measure(st, cur, 0.0)
@@ -393,6 +409,7 @@ def path_following_metrics(
             _r(np.array(speed_g)[mask], np.mean) if len(a) else None
         ),
         "straight_fraction": round(float(mask.mean()), 3) if len(a) else 0.0,
+        "max_route_deviation_m": _r(np.array(deviation), np.max),
     }
 
 
@@ -404,9 +421,10 @@ def simulate_baseline(scenario: Scenario, config: BaselineConfig | None = None) 
     :func:`path_following_metrics` and ``time_s`` (time to arrival, or the duration).
     ``reached`` is the waypoint navigator's own notion: within ``arrival_radius_m`` of the
     last waypoint (it has no pose keeping to settle within the MPC's 0.5 m at rest).
-    Obstacles are ignored: the baseline has no collision avoidance.
+    Obstacles are ignored: the baseline has no collision avoidance. Without ``config`` the
+    defaults are used with the scenario's guidance settings (the MPC's path and speeds).
     """
-    cfg = config or BaselineConfig()
+    cfg = config or BaselineConfig(guidance_config=scenario_guidance_config(scenario))
     ctrl = LosBaseline.for_scenario(scenario, cfg)
     plant = Plant(
         scenario.profile, np.array(scenario.start_state), np.array(scenario.current_enu_m_s)

@@ -21,7 +21,7 @@ from seadrone.firmware_bridge.settings import Table
 from seadrone.firmware_bridge.vessel import VesselProfile
 
 from .colreg import ColregConfig, ColregPlanner, PlannerOutput
-from .guidance import DEFAULT_CRUISE_SPEED_M_S, GuidanceConfig, RouteGuidance
+from .guidance import GuidanceConfig, RouteGuidance
 from .planner import PlannerConfig
 from .scenario import Scenario
 from .solver import MpcSolver, Obstacle, Plan
@@ -29,51 +29,65 @@ from .solver import MpcSolver, Obstacle, Plan
 
 @dataclass(frozen=True)
 class ControllerConfig:
-    """Run-time settings (``[controller]`` in a scenario or a runtime config)."""
+    """Run-time settings (``[controller]`` in a scenario or a runtime config).
+
+    The route's guidance settings (:class:`GuidanceConfig`: speeds, corner fillets, arrival)
+    are keys of the same flat ``[controller]`` table, kept in ``guidance_config`` so that
+    there is one definition of each (the LOS baseline and the path metrics use the same).
+    """
 
     control_period_s: float = 0.1
-    cruise_speed_m_s: float = DEFAULT_CRUISE_SPEED_M_S
-    accel_m_s2: float = 0.3
-    decel_m_s2: float = 0.2
-    corner_speed_ratio_min: float = 0.3
-    arrival_radius_m: float = 1.5
     planning_margin_m: float = 0.5
     reference_margin_m: float = 1.0
     rest_speed_m_s: float = 0.05
     rest_yaw_rate_deg_s: float = 1.0
     weights: dict[str, float] = field(default_factory=dict)
+    guidance_config: GuidanceConfig = field(default_factory=GuidanceConfig)
 
     def guidance(self) -> GuidanceConfig:
-        return GuidanceConfig(
-            cruise_speed_m_s=self.cruise_speed_m_s,
-            accel_m_s2=self.accel_m_s2,
-            decel_m_s2=self.decel_m_s2,
-            corner_speed_ratio_min=self.corner_speed_ratio_min,
-            arrival_radius_m=self.arrival_radius_m,
-        )
+        return self.guidance_config
+
+    @property
+    def arrival_radius_m(self) -> float:
+        return self.guidance_config.arrival_radius_m
 
 
-_MAY_BE_ZERO = frozenset({"planning_margin_m", "reference_margin_m"})
+#: Keys that may be 0: no planning margin, no reference margin, sharp corners.
+_MAY_BE_ZERO = frozenset({"planning_margin_m", "reference_margin_m", "corner_radius_m"})
+_NOT_NUMBERS = frozenset({"weights", "guidance_config"})
+_MAXIMA = {"corner_speed_ratio_min": 1.0, "arc_step_deg": 45.0}
+
+
+def _numbers(t: Table, cls: type[Any], skip: frozenset[str]) -> dict[str, float]:
+    """Every float field of a settings dataclass from the table (default: the field's)."""
+    values: dict[str, float] = {}
+    for f in fields(cls):
+        if f.name in skip:
+            continue
+        default = getattr(cls, f.name)
+        if f.name in _MAY_BE_ZERO:
+            values[f.name] = t.number(f.name, default, minimum=0.0)
+        else:
+            values[f.name] = t.number(f.name, default, positive=True, maximum=_MAXIMA.get(f.name))
+    return values
 
 
 def parse_controller_config(
     data: Mapping[str, Any], source: str | Path, prefix: str = "controller"
 ) -> ControllerConfig:
     t = Table(data, source, prefix)
-    values: dict[str, Any] = {}
-    for f in fields(ControllerConfig):
-        if f.name == "weights":
-            continue
-        default = getattr(ControllerConfig, f.name)
-        if f.name in _MAY_BE_ZERO:
-            values[f.name] = t.number(f.name, default, minimum=0.0)
-        else:
-            values[f.name] = t.number(f.name, default, positive=True)
+    values: dict[str, Any] = _numbers(t, ControllerConfig, _NOT_NUMBERS)
+    values["guidance_config"] = GuidanceConfig(**_numbers(t, GuidanceConfig, frozenset()))
     wt = t.table("weights")
     values["weights"] = {k: wt.number(k, minimum=0.0) for k in wt.data}
     wt.finish()
     t.finish()
     return ControllerConfig(**values)
+
+
+def scenario_guidance_config(scenario: Scenario) -> GuidanceConfig:
+    """The guidance settings a scenario's ``[controller]`` gives (what ``simulate`` flies)."""
+    return parse_controller_config(scenario.controller, scenario.source).guidance()
 
 
 @dataclass(frozen=True)
@@ -140,7 +154,7 @@ class Controller:
     ) -> Plan:
         elapsed = 0.0 if self._last_t is None else max(0.0, t_s - self._last_t)
         self._last_t = t_s
-        ref = self.guidance.reference(state, self.solver.steps, self.solver.step_s)
+        ref = self.guidance.reference(state, self.solver.steps, self.solver.step_s, current_enu_m_s)
         slots = self.obstacle_slots(vessels)
         assert self.colreg is not None  # set in __post_init__
         # The planner runs with no vessels too: after an avoidance it brings the boat back.

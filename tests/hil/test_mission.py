@@ -1,9 +1,13 @@
 """Missions end to end: a ground station (pymavlink mavutil over UDP) uploads a mission to the
 SITL stub, the runtime process (`seadrone run --sim-arm`, `[mission] source = "vehicle"`, on
 the stub's pty) downloads and flies it, and reports MISSION_CURRENT / MISSION_ITEM_REACHED,
-which the stub records and relays to the ground station. A changed mission is picked up.
+which the stub records and relays to the ground station. The flown track (the stub's truth)
+is scored by the same cross-track code as the simulated path scenarios
+(``runtime.baseline.path_following_metrics``) against the issue's bounds + 0.2 m. A changed
+mission is picked up.
 
-Real time: the missions are short (three legs of ~25 m at 2 m/s).
+Real time: the survey is ~95 m at 1.5 m/s (~75 s); the changed-mission test flies three
+legs of ~25 m at 2 m/s.
 """
 
 from __future__ import annotations
@@ -12,7 +16,7 @@ import contextlib
 import subprocess
 import time
 from collections.abc import Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -25,6 +29,7 @@ from seadrone.firmware_bridge.pty_link import open_pty_pair
 from seadrone.firmware_bridge.stub import FanoutTransport, SitlStub
 from seadrone.firmware_bridge.telemetry import enu_to_geodetic
 from seadrone.firmware_bridge.transport import FdTransport, UdpTransport
+from seadrone.runtime.baseline import path_following_metrics
 from seadrone.runtime.hil import (
     DEFAULT_ORIGIN,
     RUNTIME_NICE,
@@ -36,7 +41,8 @@ from seadrone.runtime.hil import (
     runtime_config_for_scenario,
     world_from_scenario,
 )
-from seadrone.runtime.scenario import load_scenario
+from seadrone.runtime.metrics import History
+from seadrone.runtime.scenario import Pose, Scenario, Waypoint, load_scenario
 
 from .conftest import WAIT_S, wait_until
 
@@ -76,6 +82,24 @@ MISSION_A = [
 ]
 
 
+#: A small lawn-mower survey at the path scenarios' 1.5 m/s: two 40 m lines 15 m apart and the
+#: 15 m leg between them, so the track has straight legs to score and two 90-degree turns.
+SURVEY_SPEED_M_S = 1.5
+MISSION_SURVEY = [
+    _wp(0, 0.0, 0.0),
+    MissionItem.change_speed(1, SURVEY_SPEED_M_S),
+    _wp(2, 0.0, 40.0),
+    _wp(3, 15.0, 40.0),
+    _wp(4, 15.0, 0.0),
+]
+SURVEY_TIMEOUT_S = 120.0
+#: Issue 5's simulate bounds (mean on the straight legs 0.3 m, max 1.5 m) + 0.2 m for what
+#: HIL adds: GPS and compass noise, the position filter, a real-time loop over a serial line.
+HIL_STRAIGHT_MEAN_M = 0.3 + 0.2
+HIL_MAX_M = 1.5 + 0.2
+RECORD_PERIOD_S = 0.1  # as runtime/hil.py records the truth
+
+
 @dataclass
 class MissionRig:
     stub: SitlStub
@@ -83,6 +107,7 @@ class MissionRig:
     out: LineCollector
     gcs: Any
     work: Path
+    scenario: Scenario
 
     def events(self, name: str) -> list[dict[str, Any]]:
         return [e for e in self.out.events() if e.get("event") == name]
@@ -114,6 +139,41 @@ class MissionRig:
         while (m := self.gcs.recv_match(type="MISSION_ITEM_REACHED", blocking=False)) is not None:
             seqs.append(int(m.seq))
         return seqs
+
+
+@dataclass
+class TruthRecorder:
+    """The stub's truth, sampled every ``RECORD_PERIOD_S`` of its clock once the runtime has
+    engaged (before that the boat waits at rest for its mission: no path to score yet)."""
+
+    rig: MissionRig
+    history: History
+    engaged: dict[str, Any] | None = None
+
+    def sample(self) -> None:
+        r = self.rig
+        if self.engaged is None:
+            self.engaged = next(iter(r.events("engaged")), None)
+            if self.engaged is None:
+                return
+        t = r.stub.time_s
+        if self.history.t_s and t - self.history.t_s[-1] < RECORD_PERIOD_S:
+            return
+        state = r.stub.truth_state
+        self.history.add(t, state, r.stub.thrust_n, 0.0, "solved", 0, 0.0, np.zeros((0, 2)))
+
+    def flown_route(self, base: Scenario) -> Scenario:
+        """The route the runtime flew: from where it engaged (its own estimate of the boat's
+        position) through the waypoints it logged, at the mission's speed."""
+        assert self.engaged is not None
+        x0, y0, yaw0 = (float(v) for v in self.engaged["start"][:3])
+        wps = tuple(Waypoint(x, y, SURVEY_SPEED_M_S) for x, y in self.engaged["route"])
+        return replace(
+            base,
+            start_state=(x0, y0, yaw0, 0.0, 0.0, 0.0),
+            waypoints=wps,
+            goal=Pose(wps[-1].x_m, wps[-1].y_m, None),
+        )
 
 
 @pytest.fixture
@@ -156,7 +216,7 @@ def mission_rig(tmp_path: Path, mavutil_v2: Any) -> Iterator[MissionRig]:
         )
         assert proc.stderr is not None
         prioritise(proc.pid, RUNTIME_NICE)
-        yield MissionRig(stub, proc, LineCollector(proc.stderr), gcs, tmp_path)
+        yield MissionRig(stub, proc, LineCollector(proc.stderr), gcs, tmp_path, sc)
     finally:
         if proc is not None and proc.poll() is None:
             proc.terminate()
@@ -172,18 +232,22 @@ def mission_rig(tmp_path: Path, mavutil_v2: Any) -> Iterator[MissionRig]:
 
 
 def test_uploaded_mission_is_downloaded_flown_and_every_item_reported(mission_rig):
+    """Issue 5 in HIL: the survey is flown to the end, every item is reported reached, and the
+    track keeps the simulate bounds + 0.2 m (scored like the path scenarios)."""
     r = mission_rig
-    r.upload(MISSION_A)
+    r.upload(MISSION_SURVEY)
     assert r.stub.mission_version == 1
     relayed: list[int] = []
+    truth = TruthRecorder(r, History())
 
     def done() -> bool:
+        truth.sample()
         relayed.extend(r.relayed_reached())
         return r.stub.mission_reached() == [1, 2, 3, 4]
 
-    assert wait_until(done, FLY_TIMEOUT_S), f"reached {r.stub.mission_reached()}\n{r.tail()}"
+    assert wait_until(done, SURVEY_TIMEOUT_S), f"reached {r.stub.mission_reached()}\n{r.tail()}"
     x, y = r.stub.truth_state[:2]
-    assert np.hypot(x - 20.0, y - 60.0) <= 3.0, (x, y)
+    assert np.hypot(x - 15.0, y - 0.0) <= 3.0, (x, y)
     currents = [rep.seq for rep in r.stub.mission_reports if rep.kind == "current"]
     assert {2, 3, 4} <= set(currents)
     assert wait_until(
@@ -191,6 +255,12 @@ def test_uploaded_mission_is_downloaded_flown_and_every_item_reported(mission_ri
     )
     flying = [e for e in r.events("mission") if str(e.get("msg", "")).startswith("flying")]
     assert flying and flying[0]["waypoints"] == [2, 3, 4]
+
+    m = path_following_metrics(truth.flown_route(r.scenario), truth.history)
+    print(f"HIL survey path following: {m}")
+    assert m["straight_fraction"] >= 0.2, m  # there are legs to score
+    assert m["mean_cross_track_straight_m"] <= HIL_STRAIGHT_MEAN_M, m
+    assert m["max_cross_track_m"] <= HIL_MAX_M, m
 
 
 def test_changed_mission_is_picked_up_and_flown_from_where_the_boat_is(mission_rig):
