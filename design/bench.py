@@ -23,7 +23,7 @@ import numpy as np
 
 from seadrone.firmware_bridge.plant import Plant
 from seadrone.runtime.controller import Controller
-from seadrone.runtime.metrics import within_goal, write_json_atomic
+from seadrone.runtime.metrics import TrafficFreeTimes, within_goal, write_json_atomic
 from seadrone.runtime.scenario import Scenario, load_scenario, with_vessel
 from seadrone.runtime.simulate import controller_config, simulate, vessels_at
 from seadrone.runtime.solver import BACKENDS, MpcSolver
@@ -103,9 +103,10 @@ def seed_style_times(
 def closed_loop_comparison(files: list[Path]) -> list[dict[str, Any]]:
     """Every scenario on every backend: final-state difference to Ipopt and outcomes."""
     rows = []
+    traffic_free = TrafficFreeTimes()  # the suite's scenarios share routes: one twin each
     for f in files:
         sc = load_scenario(f)
-        results = {b: simulate(sc, backend=b).result for b in BACKENDS}
+        results = {b: simulate(sc, backend=b, traffic_free=traffic_free).result for b in BACKENDS}
         ref = results["ipopt"]
         row: dict[str, Any] = {"scenario": sc.name, "file": str(f)}
         for b, r in results.items():

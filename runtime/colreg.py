@@ -62,11 +62,22 @@ import numpy as np
 
 from .guidance import RouteGuidance, RouteProgress
 from .planner import PORT, STARBOARD, PlannerConfig, deflect_reference
-from .situation import Assessment, Assessor, AssessorConfig, Encounter, MovingCircle
+from .situation import (
+    Assessment,
+    Assessor,
+    AssessorConfig,
+    Encounter,
+    MovingCircle,
+    wrap_deg_180,
+)
 from .solver import Obstacle
 
 GIVE_WAY_ROLES: frozenset[Encounter] = frozenset({"crossing_give_way", "head_on", "overtaking"})
 STAND_ON_ROLES: frozenset[Encounter] = frozenset({"crossing_stand_on", "overtaken"})
+# Roles whose manoeuvre the rules put to starboard (Rules 14(a), 15 with 16, 17(c)).
+_STARBOARD_ROLES: frozenset[Encounter] = frozenset(
+    {"crossing_give_way", "head_on", "crossing_stand_on"}
+)
 
 
 @dataclass(frozen=True)
@@ -98,6 +109,8 @@ class ColregConfig:
         prediction lies within this distance (the controller's ``Vessel`` has no id).
     slow_start_ratio: below this fraction of the route speed the own ship's heading and
         speed say nothing about its course; it is assessed on its route at route speed.
+    dead_astern_half_angle_deg: a stand-on vessel acting for an overtaker turns away from
+        it, and to starboard when it is within ± this of dead astern (relative bearing 180°).
     """
 
     assessor: AssessorConfig = field(default_factory=AssessorConfig)
@@ -119,6 +132,7 @@ class ColregConfig:
     turning_speed_ratio: float = 0.8
     association_gate_m: float = 10.0
     slow_start_ratio: float = 0.5
+    dead_astern_half_angle_deg: float = 5.0
 
     def __post_init__(self) -> None:
         if not all(0.0 < a <= 90.0 for a in self.approach_angles_deg):
@@ -192,6 +206,7 @@ class _Obligation:
     astern: bool  # must pass astern of it (crossing give-way)
     port_to_port: bool  # must have it on own port side at the CPA (head-on)
     tcpa_s: float
+    side_fixed: bool = False  # the rules fix the side (see ``ColregPlanner._plan_side``)
 
 
 class ColregPlanner:
@@ -212,8 +227,12 @@ class ColregPlanner:
         self.assessor = Assessor(self.config.assessor)
         self._plan: AvoidancePlan | None = None
         self._obligated: frozenset[Hashable] = frozenset()
-        self._acting: set[Hashable] = set()  # stand-on vessels we act for alone
+        # Sides latched per vessel when first decided, so that a vessel dead ahead or astern
+        # (whose side flips with every small yaw) does not flip the manoeuvre: the side we pass
+        # a vessel we overtake on, and the side we turn to for a stand-on vessel we act for.
+        self._acting: dict[Hashable, int] = {}
         self._overtake_side: dict[Hashable, int] = {}
+        self._held: AvoidancePlan | None = None  # see ``plan``: the track kept standing on
         self._rejoining = False
         self._previous: list[tuple[_Seen, float]] = []  # for id association
         self._next_id = 0
@@ -276,9 +295,17 @@ class ColregPlanner:
             [seen[i] for i in moving],
         )
         by_index = dict(zip(moving, assessed, strict=True))
-        live_ids = {a.vessel_id for a in assessed}
-        self._acting &= live_ids
-        self._overtake_side = {k: s for k, s in self._overtake_side.items() if k in live_ids}
+        # A latched side lasts as long as the role it was decided for (a released role that
+        # comes back is a new encounter, decided afresh).
+        roles = {a.vessel_id: a.role for a in assessed}
+        self._acting = {k: s for k, s in self._acting.items() if roles.get(k) in STAND_ON_ROLES}
+        self._overtake_side = {
+            k: s for k, s in self._overtake_side.items() if roles.get(k) == "overtaking"
+        }
+        # Rule 17(c): a vessel crossing from our port side has to keep out of our way, most
+        # likely by a turn to starboard; an alteration to port towards it could meet that turn.
+        # While one holds that role, every manoeuvre goes to starboard.
+        port_stand_on = any(a.role == "crossing_stand_on" and a.side == "port" for a in assessed)
 
         obligations: list[_Obligation] = []
         decisions: list[Decision] = []
@@ -287,7 +314,7 @@ class ColregPlanner:
             if a is None:
                 decisions.append(Decision(v.id, "none", "stationary", STARBOARD, None))
                 continue
-            action, side = self._action(a, v, route_yaw)
+            action, side = self._action(a, v, route_yaw, port_stand_on)
             decisions.append(Decision(v.id, a.role, action, side, a))
             if action in ("give_way", "stand_on_acting"):
                 obligations.append(
@@ -297,6 +324,7 @@ class ColregPlanner:
                         astern=a.role == "crossing_give_way",
                         port_to_port=a.role == "head_on",
                         tcpa_s=a.tcpa_s,
+                        side_fixed=side == STARBOARD and a.role in _STARBOARD_ROLES,
                     )
                 )
 
@@ -304,19 +332,43 @@ class ColregPlanner:
         n_nodes = len(guidance_ref)
         if obligations and not arrived:
             self._rejoining = False
-            self._plan = self._choose(obligations, seen, moving, prog, guidance, route_speed)
+            self._plan = self._choose(
+                obligations, seen, moving, prog, guidance, route_speed, port_stand_on
+            )
             self._obligated = frozenset(seen[o.index].id for o in obligations)
+            # Every vessel we act for is passed on the side the plan takes (the reference is
+            # deflected around it on that side too, not on its own preference).
+            acted = {seen[o.index].id for o in obligations}
+            decisions = [
+                replace(d, side=self._plan.side) if d.vessel_id in acted else d for d in decisions
+            ]
             ref = _plan_reference(
                 self._plan, prog, guidance, state, n_nodes, step_s, route_speed, cfg
             )
         else:
+            standing_on = any(d.action == "stand_on" for d in decisions)
             if self._plan is not None:
                 self._rejoining = True
+                # The manoeuvre's track, kept while we stand on for a vessel (below).
+                self._held = self._plan
             self._plan, self._obligated = None, frozenset()
             ref = guidance_ref
             if self._rejoining and (arrived or abs(prog.cross_track_m) <= cfg.rejoined_m):
                 self._rejoining = False
-            if self._rejoining:
+            if not (self._rejoining and standing_on):
+                self._held = None
+            if self._rejoining and standing_on:
+                # Rule 17(a)(i): while we stand on for a vessel, we keep course and speed, so
+                # the way back to the route waits: on along the finished manoeuvre's offset
+                # track, or parallel to the route where we are if we were already on the way.
+                c = prog.cross_track_m
+                hold = self._held or AvoidancePlan(
+                    PORT if c > 0.0 else STARBOARD, cfg.rejoin_angle_deg, abs(c), 1.0
+                )
+                ref = _plan_reference(
+                    hold, prog, guidance, state, n_nodes, step_s, route_speed, cfg
+                )
+            elif self._rejoining:
                 # Back at the rejoin angle; where the rejoin point would lie past the goal,
                 # straight to the goal instead (until the guidance's arrival takes over).
                 run_m = abs(prog.cross_track_m) / math.tan(math.radians(cfg.rejoin_angle_deg))
@@ -354,14 +406,21 @@ class ColregPlanner:
             s[2], s[3], s[4] = route_yaw, route_speed, 0.0
         return s
 
-    def _action(self, a: Assessment, v: _Seen, route_yaw: float) -> tuple[str, int]:
-        """(action, side) towards one moving vessel with its held role."""
+    def _action(
+        self, a: Assessment, v: _Seen, route_yaw: float, port_stand_on: bool
+    ) -> tuple[str, int]:
+        """(action, preferred side) towards one moving vessel with its held role.
+
+        Sides are latched when first decided (see ``__init__``). Rule 13 names no side for
+        overtaking, so its side is a preference; with ``port_stand_on`` (Rule 17(c), see
+        ``plan``) it is starboard.
+        """
         if a.role in ("crossing_give_way", "head_on"):
             return "give_way", STARBOARD
         if a.role == "overtaking":
             side = self._overtake_side.get(a.vessel_id)
             if side is None:
-                side = _side_away_from_course(a, v, route_yaw)
+                side = STARBOARD if port_stand_on else _side_away_from_course(a, v, route_yaw)
                 self._overtake_side[a.vessel_id] = side
             return "give_way", side
         if a.role in STAND_ON_ROLES:
@@ -370,12 +429,16 @@ class ColregPlanner:
                 clearance < self.stand_on_action_clearance_m
                 and a.tcpa_s <= self.config.stand_on_action_time_s
             ):
-                self._acting.add(a.vessel_id)
-            if a.vessel_id in self._acting:
                 # Rule 17(c): never to port for a vessel on the own port side; an overtaker
-                # is turned away from.
-                side = STARBOARD if a.role == "crossing_stand_on" or a.side == "port" else PORT
-                return "stand_on_acting", side
+                # is turned away from (from one dead astern, to starboard).
+                astern = abs(wrap_deg_180(a.relative_bearing_deg - 180.0)) <= (
+                    self.config.dead_astern_half_angle_deg
+                )
+                away = PORT if a.side == "starboard" and not astern else STARBOARD
+                side = STARBOARD if a.role == "crossing_stand_on" or port_stand_on else away
+                self._acting[a.vessel_id] = side
+            if a.vessel_id in self._acting:
+                return "stand_on_acting", self._acting[a.vessel_id]
             return "stand_on", 0
         return "none", STARBOARD
 
@@ -389,11 +452,11 @@ class ColregPlanner:
         prog: RouteProgress,
         guidance: RouteGuidance,
         route_speed: float,
+        port_stand_on: bool,
     ) -> AvoidancePlan:
         cfg = self.config
         along_m, cross_m = prog.along_m, prog.cross_track_m
-        # Conflicting sides (a rare multi-vessel case): the most urgent obligation decides.
-        side = min(obligations, key=lambda o: o.tcpa_s).side
+        side, fixed = self._plan_side(obligations, port_stand_on)
         ids = frozenset(seen[o.index].id for o in obligations)
         latched = self._plan
         if latched is not None and latched.side != side:
@@ -447,15 +510,40 @@ class ColregPlanner:
             margin, _ = evaluate([latched])
             if margin[0] >= -cfg.hysteresis_m:
                 return latched
-        plans = self._candidates(side, cross_m, latched)
-        margin, lost = evaluate(plans)
-        ok = margin >= 0.0
-        if ok.any():
-            # Course before speed (Rule 8(b)): every full-speed plan ranks before a slower one.
-            rank = np.array([cfg.speed_factors.index(p.speed_factor) for p in plans])
-            key = np.where(ok, rank * 1e6 + lost, np.inf)
-            return plans[int(np.argmin(key))]
-        return plans[int(np.argmax(margin))]
+
+        def best(plans: list[AvoidancePlan]) -> tuple[AvoidancePlan, bool]:
+            """The cheapest plan that satisfies every vessel, else the least bad one."""
+            margin, lost = evaluate(plans)
+            ok = margin >= 0.0
+            if ok.any():
+                # Course before speed (Rule 8(b)): every full-speed plan ranks first.
+                rank = np.array([cfg.speed_factors.index(p.speed_factor) for p in plans])
+                key = np.where(ok, rank * 1e6 + lost, np.inf)
+                return plans[int(np.argmin(key))], True
+            return plans[int(np.argmax(margin))], False
+
+        chosen, satisfied = best(self._candidates(side, cross_m, latched))
+        if not satisfied and not fixed:
+            # A preferred side only (overtaking, an overtaker): the other side may work.
+            other, works = best(self._candidates(-side, cross_m, None))
+            if works:
+                return other
+        return chosen
+
+    def _plan_side(self, obligations: list[_Obligation], port_stand_on: bool) -> tuple[int, bool]:
+        """(side of the manoeuvre, whether the rules fix it).
+
+        Starboard is fixed by a give-way or head-on vessel (Rules 14(a), 15: passing astern of
+        a crossing vessel, port to port with a head-on one), by acting for a crossing stand-on
+        vessel and while a crossing vessel on the port side has to give way to us (Rule
+        17(c)). Otherwise every side is a preference: the manoeuvre under way keeps its side
+        (a new vessel does not flip it), and a new one takes the most urgent vessel's.
+        """
+        if port_stand_on or any(o.side_fixed for o in obligations):
+            return STARBOARD, True
+        if self._plan is not None:
+            return self._plan.side, False
+        return min(obligations, key=lambda o: o.tcpa_s).side, False
 
     def _candidates(
         self, side: int, cross_m: float, latched: AvoidancePlan | None

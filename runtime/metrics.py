@@ -11,13 +11,13 @@ import json
 import math
 import os
 import tempfile
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from .colreg import GIVE_WAY_ROLES, ColregCheckConfig, ColregConfig
+from .colreg import GIVE_WAY_ROLES, STAND_ON_ROLES, ColregCheckConfig, ColregConfig
 from .guidance import DEFAULT_CRUISE_SPEED_M_S
 from .scenario import ObstacleSpec, Scenario
 from .situation import classify_encounter, cpa
@@ -96,7 +96,11 @@ def result_json(
     reached: bool,
     time_to_goal_s: float | None,
     extra: dict[str, Any] | None = None,
+    traffic_free: TrafficFreeTimes | None = None,
 ) -> dict[str, Any]:
+    """The result JSON of one run. ``traffic_free`` holds the traffic-free reference times of
+    ``time_lost_s``; pass one object to every run of a batch that shares routes (without it,
+    this run's traffic-free twin is simulated for this call alone)."""
     states = np.array(history.states) if history.states else np.array([scenario.start_state])
     final = states[-1]
     pos_err, head_err = goal_errors(scenario, final)
@@ -134,8 +138,17 @@ def result_json(
             e in GIVE_WAY_ROLES and _route_risk(scenario, o)
             for e, o in zip(encounters, scenario.obstacles, strict=True)
         ]
+        # When the own ship may first act alone for each stand-on vessel (Rule 17(a)(ii)):
+        # acting for one ends the course keeping towards all (see ``colreg_checks``).
+        k_cpas = [int(k) for k in np.argmin(sep_all, axis=0)]
+        triggers = [
+            _stand_on_trigger(scenario, history, states[: k + 1], obs_xy[: k + 1, j], o)
+            if e in STAND_ON_ROLES and _route_risk(scenario, o)
+            else None
+            for j, (e, o, k) in enumerate(zip(encounters, scenario.obstacles, k_cpas, strict=True))
+        ]
         for j, o in enumerate(scenario.obstacles):
-            k = int(np.argmin(sep_all[:, j]))
+            k = k_cpas[j]
             s = states[k]
             rel = math.atan2(obs_xy[k, j, 1] - s[1], obs_xy[k, j, 0] - s[0]) - s[2]
             side = "port" if math.remainder(rel, 2 * math.pi) > 0 else "starboard"
@@ -158,6 +171,7 @@ def result_json(
                         k,
                         side,
                         give_way_elsewhere=any(g for i, g in enumerate(gives_way) if i != j),
+                        acting_from=min((t for t in triggers if t is not None), default=None),
                     ),
                 }
             )
@@ -191,7 +205,9 @@ def result_json(
         "profile": scenario.profile.name,
     }
     out["colreg_violations"] = sum(o["colreg"]["violations"] for o in obstacles_out)
-    out["time_lost_s"] = _time_lost_s(scenario, mode, reached, time_to_goal_s, extra)
+    out["time_lost_s"] = _time_lost_s(
+        scenario, mode, reached, time_to_goal_s, extra, traffic_free or TrafficFreeTimes()
+    )
     if extra:
         out.update(extra)
     return out
@@ -238,6 +254,7 @@ def colreg_checks(
     own_side_at_cpa: str,
     config: ColregCheckConfig | None = None,
     give_way_elsewhere: bool = False,
+    acting_from: int | None = None,
 ) -> dict[str, Any]:
     """The rule checks towards one obstacle; ``violations`` counts the failed ones.
 
@@ -259,7 +276,12 @@ def colreg_checks(
     ==================  ==============================================================
 
     ``stand_on_kept`` is left out (``"conflict": true``) when ``give_way_elsewhere``: the own
-    ship must give way to another vessel of the run at the same time.
+    ship must give way to another vessel of the run at the same time. Course and speed are
+    kept until the step ``acting_from`` at the latest when it is given: the first step at
+    which the own ship may act alone for *any* stand-on vessel of the run (Rule 17(a)(ii),
+    (b)). An action for one of several vessels changes the course towards all of them; Rule
+    17 then asks nothing clear of the others (Rule 2(b)), and a course change before every
+    vessel's trigger is still a failure.
     """
     cfg = config or ColregCheckConfig()
     plan_cfg = cfg.planner
@@ -283,34 +305,26 @@ def colreg_checks(
         apparent = np.flatnonzero(np.abs(alteration_deg) >= cfg.apparent_alteration_deg)
         return bool(len(apparent) and alteration_deg[apparent[0]] < 0.0)
 
+    # The stand-on checks end where the stand-on obligation does: at the CPA, or once the
+    # vessel is past and clear (Rule 13(d)'s "finally past and clear": there is no risk of
+    # collision left, hence no crossing or overtaking situation), whichever comes first.
+    clear = _past_and_clear(scenario, history, before, obs_xy, obstacle, cfg)
+    held = len(before) if clear is None else clear + 1
+
     def stand_on_kept() -> bool:
-        action_clr = max(
-            plan_cfg.stand_on_action_clearance_m,
-            scenario.min_separation_m + plan_cfg.stand_on_margin_m,
-        )
-        end = len(before)
-        for i, s in enumerate(before):
-            c, si = math.cos(s[2]), math.sin(s[2])
-            v_own = (c * s[3] - si * s[4], si * s[3] + c * s[4])
-            v_obs = obstacle.velocity_at(history.t_s[i])
-            d_cpa, t_cpa = cpa(s[:2], v_own, obs_xy[i], v_obs)
-            if (
-                d_cpa - own_r - obstacle.radius_m < action_clr
-                and t_cpa <= plan_cfg.stand_on_action_time_s
-            ):
-                end = i  # from here the stand-on vessel may (must) act alone
-                break
+        # From the trigger on, the stand-on vessel may (must) act alone.
+        own = _stand_on_trigger(scenario, history, before, obs_xy, obstacle, cfg)
+        end = min(t for t in (own, acting_from, held) if t is not None)
         kept = before[:end]
         course_ok = np.all(np.abs(alteration_deg[:end]) <= cfg.course_tolerance_deg)
         speed_ok = np.all(kept[:, 3] >= cfg.speed_keep_ratio * speed)
         return bool(course_ok and speed_ok)
 
     def no_port_turn() -> bool:
-        rel = np.arctan2(
-            obs_xy[: k_cpa + 1, 1] - before[:, 1], obs_xy[: k_cpa + 1, 0] - before[:, 0]
-        )
-        on_port = np.remainder(rel - before[:, 2], 2 * math.pi) < math.pi
-        return bool(not np.any(on_port & (alteration_deg > cfg.port_turn_tolerance_deg)))
+        own, other = before[:held], obs_xy[:held]
+        rel = np.arctan2(other[:, 1] - own[:, 1], other[:, 0] - own[:, 0])
+        on_port = np.remainder(rel - own[:, 2], 2 * math.pi) < math.pi
+        return bool(not np.any(on_port & (alteration_deg[:held] > cfg.port_turn_tolerance_deg)))
 
     if encounter == "crossing_give_way":
         checks["starboard_turn"] = starboard_turn()
@@ -333,6 +347,57 @@ def colreg_checks(
     return out
 
 
+def _past_and_clear(
+    scenario: Scenario,
+    history: History,
+    states: np.ndarray,
+    obs_xy: np.ndarray,
+    obstacle: ObstacleSpec,
+    config: ColregCheckConfig | None = None,
+) -> int | None:
+    """First step at which ``obstacle`` is past and clear as the planner's assessor judges it
+    (range opening, clearance above ``release_distance_m``); None if it never is."""
+    release_m = (config or ColregCheckConfig()).planner.assessor.release_distance_m
+    own_r = scenario.profile.hull_radius_m
+    for i, s in enumerate(states):
+        c, si = math.cos(s[2]), math.sin(s[2])
+        v_own = (c * s[3] - si * s[4], si * s[3] + c * s[4])
+        _, t_cpa = cpa(s[:2], v_own, obs_xy[i], obstacle.velocity_at(history.t_s[i]))
+        gap = math.hypot(*(obs_xy[i] - s[:2])) - own_r - obstacle.radius_m
+        if t_cpa <= 0.0 and gap > release_m:
+            return i
+    return None
+
+
+def _stand_on_trigger(
+    scenario: Scenario,
+    history: History,
+    states: np.ndarray,
+    obs_xy: np.ndarray,
+    obstacle: ObstacleSpec,
+    config: ColregCheckConfig | None = None,
+) -> int | None:
+    """First step at which a stand-on own ship may act alone for ``obstacle`` (the planner's
+    trigger: CPA clearance below the action clearance within the action time); None if it
+    never may."""
+    plan_cfg = (config or ColregCheckConfig()).planner
+    own_r = scenario.profile.hull_radius_m
+    action_clr = max(
+        plan_cfg.stand_on_action_clearance_m,
+        scenario.min_separation_m + plan_cfg.stand_on_margin_m,
+    )
+    for i, s in enumerate(states):
+        c, si = math.cos(s[2]), math.sin(s[2])
+        v_own = (c * s[3] - si * s[4], si * s[3] + c * s[4])
+        d_cpa, t_cpa = cpa(s[:2], v_own, obs_xy[i], obstacle.velocity_at(history.t_s[i]))
+        if (
+            d_cpa - own_r - obstacle.radius_m < action_clr
+            and t_cpa <= plan_cfg.stand_on_action_time_s
+        ):
+            return i
+    return None
+
+
 def _route_risk(
     scenario: Scenario, obstacle: ObstacleSpec, config: ColregConfig | None = None
 ) -> bool:
@@ -353,31 +418,50 @@ def _route_risk(
 
 class TrafficFreeTimes:
     """Memo of traffic-free runs: route (everything of a scenario but its traffic) and solver
-    backend -> time to goal. A run is a pure function of those, so the memo never changes a
-    result; it only spares re-running the twin of a route within one process (the
-    Monte-Carlo runs many encounters on one route)."""
+    backend -> time to goal (None: the twin missed its goal).
+
+    A run is a pure function of those, so the memo never changes a result; it only spares
+    re-running the twin of a route. The caller owns it and decides what it spans: one
+    ``simulate`` call by default, a whole suite or Monte-Carlo batch when it is passed to
+    every run (it is picklable: the Monte-Carlo fills one and ships it to its workers).
+    """
 
     def __init__(self, max_entries: int = 64) -> None:
         self.max_entries = max_entries
         self._times: dict[str, float | None] = {}
 
-    def time_to_goal_s(self, scenario: Scenario, backend: str) -> float | None:
-        from dataclasses import replace
+    def __len__(self) -> int:
+        return len(self._times)
 
-        twin = replace(scenario, obstacles=(), name="", description="", source="")
-        key = f"{backend}|{twin!r}"
+    def time_to_goal_s(self, scenario: Scenario, backend: str) -> float | None:
+        key = _twin_key(scenario, backend)
         if key not in self._times:
             # Imported here: simulate imports this module.
             from .simulate import simulate
 
-            run = simulate(replace(twin, source=scenario.source), backend=backend)
-            if len(self._times) >= self.max_entries:
-                self._times.pop(next(iter(self._times)))
-            self._times[key] = run.result["time_to_goal_s"] if run.result["reached"] else None
+            run = simulate(traffic_free_twin(scenario), backend=backend)
+            self.store(scenario, backend, run.result)
         return self._times[key]
 
+    def store(self, scenario: Scenario, backend: str, twin_result: dict[str, Any]) -> None:
+        """Record the result JSON of ``scenario``'s traffic-free twin (run by the caller)."""
+        if len(self._times) >= self.max_entries:
+            self._times.pop(next(iter(self._times)))
+        reached = twin_result["reached"]
+        self._times[_twin_key(scenario, backend)] = (
+            twin_result["time_to_goal_s"] if reached else None
+        )
 
-TRAFFIC_FREE_TIMES = TrafficFreeTimes()  # the one process-wide memo (see the class)
+
+def traffic_free_twin(scenario: Scenario) -> Scenario:
+    """The scenario's route without its traffic (what ``time_lost_s`` is measured against)."""
+    return replace(scenario, obstacles=(), name="", description="")
+
+
+def _twin_key(scenario: Scenario, backend: str) -> str:
+    # The source (a file name, a Monte-Carlo index) does not change a run either: left out so
+    # that runs of the same route share their twin.
+    return f"{backend}|{replace(traffic_free_twin(scenario), source='')!r}"
 
 
 def _time_lost_s(
@@ -386,6 +470,7 @@ def _time_lost_s(
     reached: bool,
     time_to_goal_s: float | None,
     extra: dict[str, Any] | None,
+    traffic_free: TrafficFreeTimes,
 ) -> float | None:
     """Time to goal minus that of the same route without traffic (0 without traffic; None
     when either run missed the goal, for other modes than simulate/hil, or without a solver
@@ -398,7 +483,7 @@ def _time_lost_s(
     from .solver_types import SolverLoadError
 
     try:
-        free_s = TRAFFIC_FREE_TIMES.time_to_goal_s(scenario, backend)
+        free_s = traffic_free.time_to_goal_s(scenario, backend)
     except SolverLoadError:
         return None
     return None if free_s is None else round(time_to_goal_s - free_s, 2)

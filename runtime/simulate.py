@@ -24,7 +24,7 @@ from seadrone.firmware_bridge.plant import Plant
 
 from .controller import Controller, ControllerConfig, Vessel, parse_controller_config
 from .estimator import CurrentEstimator, NavMeasurement
-from .metrics import History, result_json, within_goal
+from .metrics import History, TrafficFreeTimes, result_json, within_goal
 from .scenario import Scenario
 from .solver import MpcSolver
 
@@ -66,10 +66,13 @@ def simulate(
     config: ControllerConfig | None = None,
     backend: str = "ipopt",
     estimate_current: bool = True,
+    traffic_free: TrafficFreeTimes | None = None,
 ) -> SimulationRun:
     """Run the scenario. With ``estimate_current`` the MPC gets the on-line estimate of the
     water current (``runtime/estimator.py``, fed with what GNSS and compass would measure)
-    once the estimator says it is valid; without it the MPC assumes still water."""
+    once the estimator says it is valid; without it the MPC assumes still water.
+    ``traffic_free`` is the memo of traffic-free runs behind ``time_lost_s`` (see
+    ``metrics.TrafficFreeTimes``): share one across runs of the same route."""
     cfg = config or controller_config(scenario)
     solver = solver or MpcSolver.load(
         scenario.profile, weights=cfg.weights or None, backend=backend
@@ -121,5 +124,5 @@ def simulate(
         extra["current_estimate_error_m_s"] = round(
             float(np.hypot(*(current_param - current_true))), 4
         )
-    result = result_json(scenario, history, "simulate", reached, t_goal, extra)
+    result = result_json(scenario, history, "simulate", reached, t_goal, extra, traffic_free)
     return SimulationRun(scenario, history, result)

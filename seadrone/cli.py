@@ -66,7 +66,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
-    from seadrone.runtime.metrics import write_json_atomic
+    from seadrone.runtime.metrics import TrafficFreeTimes, write_json_atomic
     from seadrone.runtime.plot import PlotUnavailable, plot_run
     from seadrone.runtime.simulate import simulate
 
@@ -74,10 +74,11 @@ def cmd_demo(args: argparse.Namespace) -> int:
     files = sorted(THESIS_SCENARIOS.glob("*.toml"))
     print(SUMMARY_HEADER)
     ok = True
+    traffic_free = TrafficFreeTimes()  # scenarios that share a route share its twin run
     for vessel in args.vessels:
         for f in files:
             sc = _load(str(f), vessel)
-            run = simulate(sc)
+            run = simulate(sc, traffic_free=traffic_free)
             r = run.result
             write_json_atomic(out / f"{f.stem}.{sc.profile.name}.json", r)
             try:
