@@ -83,7 +83,11 @@ pi-instructions: setup
 	$(SUDO) env PI_CHECK_COUNT="ipopt rti" deploy/pi-check.sh bookworm
 
 # ---- hardware-in-the-loop: `seadrone run` drives the SITL stub over a pty at 115200 baud --
+# Then the whole COLREG suite (scenarios/colreg/, rti backend, 0.1 s deadline), four runs at a
+# time in real time (~8 min); each run's result JSON and logs under out/hil/colreg/<scenario>/.
 hil: setup build
 	$(SEADRONE) hil scenarios/thesis/no_obstacle_1.toml --vessel wamv --baud 115200 \
 	  --json out/hil/no_obstacle_1.wamv.json --plot out/hil/no_obstacle_1.wamv.png \
 	  --log-dir out/hil/no_obstacle_1.wamv
+	SEADRONE_HIL_FULL=1 SEADRONE_HIL_OUT=out/hil/colreg $(VENV)/bin/pytest -q \
+	  tests/hil/test_hil_colreg.py

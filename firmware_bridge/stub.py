@@ -17,7 +17,8 @@ What a ground station or the runtime sees is the control-unit contract of DESIGN
 - the thrusters move only when armed and in MANUAL (two paddles: RC1 port, RC3 starboard);
   every other mode gives neutral (this stub does not navigate);
 - SERVO_OUTPUT_RAW (servo1 port, servo3 starboard), SYS_STATUS, GLOBAL_POSITION_INT,
-  ATTITUDE, LOCAL_POSITION_NED at their message intervals, AIS_VESSEL for each obstacle;
+  ATTITUDE, LOCAL_POSITION_NED at their message intervals, AIS_VESSEL for each obstacle
+  (its course and speed at the time, after a scripted :class:`Maneuver` the new ones);
 - with a signing key, unsigned frames are refused (except RADIO_STATUS, as ArduPilot);
 - the mission protocol (mission type 0 only; fence and rally answer an empty count): an
   upload (MISSION_COUNT -> MISSION_REQUEST_INT per item, re-requested after 1 s of silence,
@@ -32,8 +33,10 @@ What a ground station or the runtime sees is the control-unit contract of DESIGN
 
 Behind it is the truth the controller does not know exactly: :class:`~.plant.Plant` (quadratic
 drag, thrust lag, RK4), fed with ``profile.curve.thrust_n(command from PWM)``, a water current,
-and seeded GPS/compass/gyro noise. Physics runs on a fixed step; :meth:`SitlStub.run_for`,
-:meth:`start` and :meth:`stop` pace it in real time.
+and seeded GPS/compass/gyro noise, and the AIS traffic (:class:`StubObstacle`, moving by
+:class:`~.traffic.TrafficMotion`). Physics runs on a fixed step; :meth:`SitlStub.run_for`,
+:meth:`start` and :meth:`stop` pace it in real time; :meth:`SitlStub.hold` freezes the
+world (plant and traffic) while MAVLink goes on.
 
 Run it as a process::
 
@@ -61,7 +64,7 @@ import numpy as np
 
 from .codec import Codec, Message, load_signing_key, mavlink2
 from .mission import MISSION_TYPE_MISSION, MissionItem
-from .plant import Plant
+from .plant import Plant, vessel_derivatives
 from .pty_link import PtyPair, open_pty_pair
 from .telemetry import (
     GeodeticOrigin,
@@ -69,6 +72,7 @@ from .telemetry import (
     ground_velocity_from_body,
     yaw_enu_to_ned_rad,
 )
+from .traffic import Maneuver, TrafficMotion, course_rad_to_yaw_rad, yaw_rad_to_course_rad
 from .transport import FdTransport, SerialTransport, Transport, TransportLost, UdpTransport
 from .vessel import VesselProfile, load_profile
 
@@ -155,7 +159,9 @@ _FIRMWARE_VERSION = (4 << 24) | (5 << 16) | (7 << 8) | _MSG.FIRMWARE_VERSION_TYP
 
 @dataclass(frozen=True)
 class StubObstacle:
-    """A constant-velocity vessel. ``course_rad`` is nautical (0 = north, clockwise)."""
+    """A vessel of the stub's AIS traffic. ``course_rad`` is nautical (0 = north, clockwise)
+    and is the initial course; with a ``maneuver`` (ENU, as in scenario files) the velocity
+    changes at ``maneuver.at_s`` and AIS reports the new course and speed from then on."""
 
     x_m: float
     y_m: float
@@ -164,25 +170,59 @@ class StubObstacle:
     course_rad: float = 0.0
     mmsi: int = 0  # 0: assigned from the obstacle's index
     name: str = ""
+    maneuver: Maneuver | None = None
+
+    @property
+    def motion(self) -> TrafficMotion:
+        return TrafficMotion(
+            self.x_m,
+            self.y_m,
+            self.speed_m_s,
+            course_rad_to_yaw_rad(self.course_rad),
+            self.maneuver,
+        )
 
     def position_at(self, time_s: float) -> tuple[float, float]:
-        """ENU position after ``time_s`` (east = sin(course), north = cos(course))."""
-        return (
-            self.x_m + self.speed_m_s * math.sin(self.course_rad) * time_s,
-            self.y_m + self.speed_m_s * math.cos(self.course_rad) * time_s,
-        )
+        """ENU position after ``time_s``."""
+        return self.motion.position_at(time_s)
+
+    def course_speed_at(self, time_s: float) -> tuple[float, float]:
+        """Nautical course over ground (rad, [0, 2π)) and speed (m/s) at ``time_s``: what
+        AIS reports."""
+        if self.maneuver is None or time_s < self.maneuver.at_s:
+            return self.course_rad % (2.0 * math.pi), self.speed_m_s
+        speed, yaw = self.motion.speed_yaw_at(time_s)
+        return yaw_rad_to_course_rad(yaw), speed
 
 
 def _default_profile() -> VesselProfile:
     return load_profile("wamv")
 
 
+def cruise_thrust_n(
+    profile: VesselProfile, state: Sequence[float], current_enu_m_s: Sequence[float]
+) -> tuple[float, float]:
+    """Equal port and starboard thrust (N) that hold ``state``'s surge speed (no surge
+    acceleration), within the thrust limits: what a boat under way is already delivering."""
+    x = np.asarray(state, dtype=float)
+    c = np.asarray(current_enu_m_s, dtype=float)
+    # Surge acceleration is linear in the total thrust: two evaluations give the zero.
+    a0 = vessel_derivatives(x, np.zeros(2), profile, c)[3]
+    a1 = vessel_derivatives(x, np.ones(2), profile, c)[3]
+    lo, hi = profile.thrust_limits_n
+    each = float(np.clip(-a0 / (a1 - a0), lo, hi)) + 0.0  # + 0.0: no -0.0 at rest
+    return each, each
+
+
 @dataclass
 class StubWorld:
-    """Everything the stub simulates. Start state is ``[x, y, yaw, u, v, r]`` (ENU, FLU)."""
+    """Everything the stub simulates. Start state is ``[x, y, yaw, u, v, r]`` (ENU, FLU);
+    ``start_thrust_n`` the thrusters' delivered thrust at the start ([port, starboard], N: the
+    state of their lag), e.g. :func:`cruise_thrust_n` for a boat that starts under way."""
 
     profile: VesselProfile = field(default_factory=_default_profile)
     start_state: Sequence[float] = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    start_thrust_n: Sequence[float] = (0.0, 0.0)
     origin: GeodeticOrigin = field(default_factory=lambda: GeodeticOrigin(63.4389, 10.3995))
     obstacles: list[StubObstacle] = field(default_factory=list)
     current_enu_m_s: tuple[float, float] = (0.0, 0.0)
@@ -195,6 +235,8 @@ class StubWorld:
     def __post_init__(self) -> None:
         if len(self.start_state) != 6 or not all(math.isfinite(x) for x in self.start_state):
             raise ValueError("start_state must be six finite numbers [x, y, yaw, u, v, r]")
+        if len(self.start_thrust_n) != 2 or not all(math.isfinite(f) for f in self.start_thrust_n):
+            raise ValueError("start_thrust_n must be two finite numbers [port, starboard]")
         for name in (
             "gps_position_std_m",
             "gps_velocity_std_m_s",
@@ -362,6 +404,7 @@ class SitlStub:
             world.profile,
             np.asarray(world.start_state, dtype=float),
             np.asarray(world.current_enu_m_s, dtype=float),
+            thrust_n=np.asarray(world.start_thrust_n, dtype=float),
         )
         self._rng = np.random.default_rng(world.seed)
         self._lock = threading.RLock()
@@ -369,6 +412,9 @@ class SitlStub:
         self._thread: threading.Thread | None = None
         self.counters = StubCounters()
         self._time_s = 0.0
+        # The world's clock (plant and traffic) stops while held; MAVLink runs on _time_s.
+        self._world_time_s = 0.0
+        self._held = False
         self._armed = False
         self._mode = s.initial_mode
         self._overrides = [_Override() for _ in range(18)]
@@ -404,6 +450,18 @@ class SitlStub:
     def time_s(self) -> float:
         with self._lock:
             return self._time_s
+
+    @property
+    def world_time_s(self) -> float:
+        """Time of the simulated world (plant and traffic): :attr:`time_s` less the time the
+        world was held (:meth:`hold`)."""
+        with self._lock:
+            return self._world_time_s
+
+    @property
+    def held(self) -> bool:
+        with self._lock:
+            return self._held
 
     @property
     def truth_state(self) -> np.ndarray:
@@ -459,7 +517,7 @@ class SitlStub:
 
     def obstacle_positions(self) -> list[tuple[float, float]]:
         with self._lock:
-            return [o.position_at(self._time_s) for o in self.world.obstacles]
+            return [o.position_at(self._world_time_s) for o in self.world.obstacles]
 
     # --- running -----------------------------------------------------------------------
 
@@ -494,6 +552,23 @@ class SitlStub:
 
     def __exit__(self, *exc: object) -> None:
         self.stop()
+
+    def hold(self) -> None:
+        """Freeze the world where it is: the plant is not stepped (its state, speed included,
+        stays as it is) and the traffic does not move, while MAVLink is served as ever
+        (heartbeats, telemetry of the frozen state, parameters, arming, overrides).
+
+        For a scenario that starts under way: the boat would otherwise coast and the traffic
+        close in while the companion connects, arms and engages, a hand-over that is no part
+        of the encounter the scenario describes.
+        """
+        with self._lock:
+            self._held = True
+
+    def release(self) -> None:
+        """Let the world run again from where it was held."""
+        with self._lock:
+            self._held = False
 
     def request_stop(self) -> None:
         """Ask a running ``run_for`` / thread to end after the current step (signal-safe)."""
@@ -577,7 +652,9 @@ class SitlStub:
         profile = self.world.profile
         self._servo_us = np.array([profile.pwm.pwm_us(c) for c in command], dtype=int)
         thrust = np.array([profile.curve.thrust_n(c) for c in command])
-        self.plant.step(thrust, dt)
+        if not self._held:
+            self.plant.step(thrust, dt)
+            self._world_time_s += dt
         self._time_s += dt
         self._publish_due()
         self._mission_upload_watch()
@@ -762,9 +839,11 @@ class SitlStub:
             | _MSG.AIS_FLAGS_VALID_NAME
         )
         for i, ob in enumerate(self.world.obstacles):
-            x, y = ob.position_at(self._time_s)
+            x, y = ob.position_at(self._world_time_s)
             lat, lon, _ = enu_to_geodetic(x, y, 0.0, self.world.origin)
-            cog_cdeg = int(round(math.degrees(ob.course_rad) * 100.0)) % 36000
+            course_rad, speed_m_s = ob.course_speed_at(self._world_time_s)
+            # Heading = COG: the simulated vessel has no drift or leeway.
+            cog_cdeg = int(round(math.degrees(course_rad) * 100.0)) % 36000
             size_m = max(1, int(round(ob.radius_m)))
             name = (ob.name or f"OBSTACLE {i}").upper().encode("ascii", "replace")[:20]
             out.append(
@@ -774,7 +853,7 @@ class SitlStub:
                     int(round(lon * 1e7)),
                     cog_cdeg,
                     cog_cdeg,
-                    min(65534, int(round(ob.speed_m_s * 100.0))),
+                    min(65534, int(round(speed_m_s * 100.0))),
                     0,
                     _MSG.AIS_NAV_STATUS_UNDER_WAY,
                     _MSG.AIS_TYPE_UNKNOWN,

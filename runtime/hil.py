@@ -7,10 +7,13 @@
       │                                                             truth plant, AIS)
       │                  ── slave ─── pyserial @ baud ── `seadrone run --config … --sim-arm`
       │                                                   (a child process: the Pi's runtime)
-      └ every 0.1 s of stub time: record the truth (plant state, thrust, obstacles);
+      └ the world (boat and AIS traffic, scripted manoeuvres included) held at t = 0 until
+        the runtime has engaged control; then every 0.1 s of world time: record the truth
+        (plant state, thrust, obstacles);
         stop when the truth is at the goal and at rest, or at duration_s; then SIGTERM the
         runtime (its neutral + release is on the wire while the stub still runs), read its
-        summary (latency, deadline misses, solve times), write the result JSON.
+        summary (latency, deadline misses, solve times), write the result JSON (simulate's
+        metrics, per-obstacle COLREG checks included, from the truth record).
 
 Why the stub runs here and the runtime in a child process: the runtime is exactly what runs on
 the Pi (`seadrone run`, its own interpreter, pyserial on a tty, its timing unaffected by the
@@ -47,13 +50,20 @@ import numpy as np
 
 from seadrone.firmware_bridge.actuators import RECOMMENDED_ARDUPILOT_PARAMS
 from seadrone.firmware_bridge.pty_link import open_pty_pair
-from seadrone.firmware_bridge.stub import SitlStub, StubObstacle, StubSettings, StubWorld
+from seadrone.firmware_bridge.stub import (
+    SitlStub,
+    StubObstacle,
+    StubSettings,
+    StubWorld,
+    cruise_thrust_n,
+)
 from seadrone.firmware_bridge.telemetry import GeodeticOrigin
+from seadrone.firmware_bridge.traffic import yaw_rad_to_course_rad
 from seadrone.firmware_bridge.transport import FdTransport, Transport, TransportLost
 
 from .controller import parse_controller_config
 from .guidance import RouteGuidance
-from .metrics import History, result_json, within_goal
+from .metrics import History, result_json, within_goal, write_csv_atomic
 from .scenario import DEFAULT_HEADING_TOLERANCE_DEG, DEFAULT_POSITION_TOLERANCE_M, Scenario
 
 #: Where the HIL boat floats (the stub's default: Trondheim harbour).
@@ -76,22 +86,28 @@ def world_from_scenario(
     seed: int = 0,
     noise: bool = True,
 ) -> StubWorld:
-    """Start state, obstacles (as AIS traffic), current and seeded sensor noise."""
+    """Start state, obstacles (as AIS traffic, with their scripted manoeuvres), current and
+    seeded sensor noise. A boat that starts under way starts with the thrust that holds its
+    speed, as in the middle of a passage (not with idle thrusters that would let it slow
+    down before the first command has come through the lag)."""
     obstacles = [
         StubObstacle(
             o.x_m,
             o.y_m,
             o.radius_m,
             o.speed_m_s,
-            # ENU direction of motion -> nautical course (0 = north, clockwise).
-            (math.pi / 2.0 - o.yaw_rad) % (2.0 * math.pi),
+            yaw_rad_to_course_rad(o.yaw_rad),  # AIS speaks nautical course
             name=o.name,
+            maneuver=o.maneuver,
         )
         for o in scenario.obstacles
     ]
     world = StubWorld(
         profile=scenario.profile,
         start_state=tuple(scenario.start_state),
+        start_thrust_n=cruise_thrust_n(
+            scenario.profile, scenario.start_state, scenario.current_enu_m_s
+        ),
         origin=origin,
         obstacles=obstacles,
         current_enu_m_s=scenario.current_enu_m_s,
@@ -485,13 +501,17 @@ def _run_hil(
     )
     reached, t_goal = False, None
     try:
-        # Start the boat's clock only when the runtime is up (solver loaded, link opening),
-        # so that the scenario's time is not spent importing numpy.
+        # Start the stub only when the runtime is up (solver loaded, link opening), so that
+        # the scenario's time is not spent importing numpy; and its world (boat and traffic)
+        # only when the runtime has engaged control: the scenario's t = 0 is the controller's
+        # first step, as in `simulate`, and a boat that starts under way does not coast while
+        # the runtime finds the vehicle and arms it.
         if out.wait_event("start", opts.startup_timeout_s) is None:
             raise HilError("runtime did not start:\n" + "\n".join(out.lines[-20:]))
-        while stub.time_s < sc.duration_s - 1e-9 and proc.poll() is None:
+        _serve_until_engaged(stub, out, proc, opts.startup_timeout_s)
+        while stub.world_time_s < sc.duration_s - 1e-9 and proc.poll() is None:
             stub.run_for(RECORD_PERIOD_S)
-            t = stub.time_s
+            t = stub.world_time_s
             state = stub.truth_state
             obs_xy = np.array(stub.obstacle_positions()).reshape(-1, 2)
             cross = guidance.progress(state[0], state[1]).cross_track_m
@@ -508,6 +528,8 @@ def _run_hil(
         out.join(2.0)
         stub.stop()
         pair.close()
+    # The truth next to the runtime's own logs (its JSON log has what it believed).
+    write_csv_atomic(work / "truth.csv", history)
     summary: dict[str, Any] = {}
     with contextlib.suppress(OSError, json.JSONDecodeError):
         summary = json.loads(summary_path.read_text())
@@ -526,6 +548,24 @@ def _run_hil(
     }
     result = result_json(sc, history, "hil", reached, t_goal, extra)
     return HilRun(sc, history, result, summary, code, out.lines)
+
+
+#: How often the harness looks for the runtime's ``engaged`` event (stub seconds): the world
+#: starts at most this late after the controller's first step.
+ENGAGE_POLL_S = 0.02
+
+
+def _serve_until_engaged(
+    stub: SitlStub, out: LineCollector, proc: subprocess.Popen[str], timeout_s: float
+) -> None:
+    """Serve MAVLink with the world held until the runtime logs ``engaged``; then release."""
+    stub.hold()
+    deadline = time.monotonic() + timeout_s
+    while out.wait_event("engaged", 0.0) is None:
+        if proc.poll() is not None or time.monotonic() > deadline:
+            raise HilError("runtime did not engage control:\n" + "\n".join(out.lines[-20:]))
+        stub.run_for(ENGAGE_POLL_S)
+    stub.release()
 
 
 def _stop_runtime(proc: subprocess.Popen[str], stub: SitlStub, timeout_s: float) -> int | None:

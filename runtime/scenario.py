@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import Any
 
 from seadrone.firmware_bridge.settings import SettingsError, Table, load_toml
+from seadrone.firmware_bridge.traffic import Maneuver, TrafficMotion
 from seadrone.firmware_bridge.vessel import DEFAULT_PROFILE, VesselProfile, load_profile
 
 DEFAULT_POSITION_TOLERANCE_M = 0.5
@@ -45,25 +46,14 @@ class Waypoint:
 
 
 @dataclass(frozen=True)
-class Maneuver:
-    """A scripted change of an obstacle's velocity at ``at_s`` (instantaneous, then constant).
-
-    It stands in for another vessel's own avoiding action (e.g. the give-way vessel of a
-    crossing that alters course); ``None`` keeps that part of the velocity unchanged.
-    """
-
-    at_s: float
-    yaw_rad: float | None = None  # new direction of motion, ENU
-    speed_m_s: float | None = None
-
-
-@dataclass(frozen=True)
 class ObstacleSpec:
     """A vessel or object moving at constant velocity from (x, y) at t = 0.
 
     With a ``maneuver`` the velocity is piecewise constant: the initial one until
     ``maneuver.at_s``, the new one after. ``velocity_enu_m_s`` is always the initial velocity
-    (what the encounter is judged from); ``velocity_at(t)`` is the velocity at time t.
+    (what the encounter is judged from); ``velocity_at(t)`` is the velocity at time t. The
+    motion itself is :class:`~seadrone.firmware_bridge.traffic.TrafficMotion`, the one the SITL
+    stub moves its AIS traffic with, so ``simulate`` and ``hil`` meet the same vessels.
     """
 
     x_m: float
@@ -75,28 +65,18 @@ class ObstacleSpec:
     maneuver: Maneuver | None = None
 
     @property
-    def velocity_enu_m_s(self) -> tuple[float, float]:
-        return self.speed_m_s * math.cos(self.yaw_rad), self.speed_m_s * math.sin(self.yaw_rad)
+    def motion(self) -> TrafficMotion:
+        return TrafficMotion(self.x_m, self.y_m, self.speed_m_s, self.yaw_rad, self.maneuver)
 
-    def _after_maneuver(self) -> tuple[float, float]:
-        m = self.maneuver
-        assert m is not None
-        speed = self.speed_m_s if m.speed_m_s is None else m.speed_m_s
-        yaw = self.yaw_rad if m.yaw_rad is None else m.yaw_rad
-        return speed * math.cos(yaw), speed * math.sin(yaw)
+    @property
+    def velocity_enu_m_s(self) -> tuple[float, float]:
+        return self.motion.initial_velocity_enu_m_s
 
     def velocity_at(self, t_s: float) -> tuple[float, float]:
-        if self.maneuver is None or t_s < self.maneuver.at_s:
-            return self.velocity_enu_m_s
-        return self._after_maneuver()
+        return self.motion.velocity_at(t_s)
 
     def position_at(self, t_s: float) -> tuple[float, float]:
-        vx, vy = self.velocity_enu_m_s
-        if self.maneuver is None or t_s <= self.maneuver.at_s:
-            return self.x_m + vx * t_s, self.y_m + vy * t_s
-        t_m = self.maneuver.at_s
-        wx, wy = self._after_maneuver()
-        return self.x_m + vx * t_m + wx * (t_s - t_m), self.y_m + vy * t_m + wy * (t_s - t_m)
+        return self.motion.position_at(t_s)
 
 
 @dataclass(frozen=True)

@@ -14,7 +14,9 @@ from seadrone.firmware_bridge.stub import (
     SitlStub,
     StubObstacle,
     StubWorld,
+    cruise_thrust_n,
 )
+from seadrone.firmware_bridge.traffic import Maneuver, TrafficMotion
 from seadrone.firmware_bridge.transport import UdpTransport
 
 from .conftest import WAIT_S, wait_until
@@ -202,3 +204,64 @@ def test_disarmed_boat_drifts_with_the_current_on_fixed_steps():
     # Disarmed: no thrust, the boat drifts north with the current.
     np.testing.assert_allclose(drifting.thrust_n, [0.0, 0.0])
     assert drifting.truth_state[1] == pytest.approx(1.0, abs=1e-6)
+
+
+def test_a_scripted_manoeuvre_changes_the_ais_course_speed_and_track():
+    """The stub's traffic follows the scenario semantics: the initial velocity until
+    ``at_s``, the new one after, and AIS reports the course and speed of the moment."""
+    turn = Maneuver(at_s=1.0, yaw_rad=math.radians(-90.0), speed_m_s=0.5)  # ENU: south
+    east = StubObstacle(0.0, 20.0, 2.0, 1.5, math.radians(90.0), mmsi=222222222, maneuver=turn)
+    world = StubWorld(obstacles=[east], gps_position_std_m=0.0)
+    stub = SitlStub(world, UdpTransport("127.0.0.1", 0, listen=True))
+
+    def ais():
+        (msg,) = stub.messages_for(m.MAVLINK_MSG_ID_AIS_VESSEL)
+        return msg
+
+    before = ais()
+    assert (before.COG, before.heading, before.velocity) == (9000, 9000, 150)
+    for _ in range(75):  # 1.5 s of fixed steps
+        stub.tick()
+    after = ais()
+    assert (after.COG, after.heading, after.velocity) == (18000, 18000, 50)
+    # 1 s east at 1.5 m/s, then 0.5 s south at 0.5 m/s.
+    ((x, y),) = stub.obstacle_positions()
+    assert (x, y) == pytest.approx((1.5, 19.75), abs=1e-9)
+    assert east.motion == TrafficMotion(0.0, 20.0, 1.5, 0.0, turn)  # course 090 = ENU yaw 0
+    assert east.course_speed_at(0.999) == pytest.approx((math.radians(90.0), 1.5))
+
+
+def test_a_held_world_stands_still_while_the_stub_clock_runs():
+    """``hold()``: no physics and no traffic motion (MAVLink time goes on); ``release()``:
+    both resume from where they were."""
+    start = (0.0, 0.0, math.radians(90.0), 1.8, 0.0, 0.0)  # under way, north
+    vessel = StubObstacle(30.0, 0.0, 2.0, 1.0, math.radians(270.0))
+    world = StubWorld(start_state=start, obstacles=[vessel], gps_position_std_m=0.0)
+    stub = SitlStub(world, UdpTransport("127.0.0.1", 0, listen=True))
+    stub.hold()
+    for _ in range(50):
+        stub.tick()
+    assert stub.held and stub.time_s == pytest.approx(1.0) and stub.world_time_s == 0.0
+    np.testing.assert_array_equal(stub.truth_state, start)
+    assert stub.obstacle_positions() == [(30.0, 0.0)]
+    stub.release()
+    for _ in range(50):
+        stub.tick()
+    assert stub.world_time_s == pytest.approx(1.0) and stub.time_s == pytest.approx(2.0)
+    assert stub.truth_state[1] > 1.0  # coasting north
+    assert stub.obstacle_positions()[0] == pytest.approx((29.0, 0.0))
+
+
+def test_a_boat_that_starts_under_way_can_start_with_its_cruise_thrust(wamv):
+    start = (0.0, 0.0, math.radians(90.0), 1.8, 0.0, 0.0)
+    cruise = cruise_thrust_n(wamv, start, (0.0, 0.0))
+    assert cruise[0] == cruise[1] > 0.0
+    assert cruise_thrust_n(wamv, (0.0,) * 6, (0.0, 0.0)) == (0.0, 0.0)
+    world = StubWorld(profile=wamv, start_state=start, start_thrust_n=cruise)
+    stub = SitlStub(world, UdpTransport("127.0.0.1", 0, listen=True))
+    np.testing.assert_allclose(stub.thrust_n, cruise)
+    # Held at that thrust, the plant keeps the speed (the stub's own command is neutral).
+    stub.plant.step(np.array(cruise), 5.0)
+    assert stub.plant.state[3] == pytest.approx(1.8, abs=1e-9)
+    with pytest.raises(ValueError, match="start_thrust_n"):
+        StubWorld(start_thrust_n=(math.nan, 0.0))

@@ -8,6 +8,7 @@ Every wait is bounded; everything started here is stopped at teardown.
 from __future__ import annotations
 
 import contextlib
+import os
 import signal
 import subprocess
 import threading
@@ -55,6 +56,31 @@ yaw_deg = 90.0
 x = 0.0
 y = 400.0
 """
+
+
+def full_suite_selected(config: pytest.Config) -> bool:
+    """``SEADRONE_HIL_FULL=1`` or a ``-m`` expression that names ``hil_full``."""
+    return os.environ.get("SEADRONE_HIL_FULL") == "1" or "hil_full" in str(
+        config.getoption("markexpr", "")
+    )
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    config.addinivalue_line(
+        "markers",
+        "hil_full: the rest of a real-time HIL suite beyond its default subset; runs with "
+        "SEADRONE_HIL_FULL=1 (make hil) or -m naming hil_full",
+    )
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """``hil_full`` items are skipped unless asked for: each is minutes of real time."""
+    if full_suite_selected(config):
+        return
+    skip = pytest.mark.skip(reason="real-time HIL beyond the default subset: SEADRONE_HIL_FULL=1")
+    for item in items:
+        if item.get_closest_marker("hil_full") is not None:
+            item.add_marker(skip)
 
 
 def wait_until(predicate: Callable[[], bool], timeout_s: float = WAIT_S) -> bool:
