@@ -789,6 +789,14 @@ class ControlLoop:
         latency_ms = (sent_s - fix_s) * 1e3
         self.stats.latency_ms.append(latency_ms)
         record.update(pwm_us=[pwm.port_us, pwm.starboard_us], latency_ms=round(latency_ms, 3))
+        # Path errors, for the log (after the command: off the latency path). The along-track
+        # position is the boat's own projection, which the reference starts from.
+        prog = controller.guidance.progress(float(x[0]), float(x[1]))
+        record.update(
+            cross_track_m=round(prog.cross_track_m, 3),
+            along_m=round(prog.along_m, 2),
+            remaining_m=round(prog.remaining_m, 2),
+        )
         self._note_goal(controller, x)
         self._note_mission(controller, x, now_s)
 

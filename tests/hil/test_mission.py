@@ -13,6 +13,7 @@ legs of ~25 m at 2 m/s.
 from __future__ import annotations
 
 import contextlib
+import json
 import subprocess
 import time
 from collections.abc import Iterator
@@ -108,6 +109,11 @@ class MissionRig:
     gcs: Any
     work: Path
     scenario: Scenario
+
+    def log_records(self) -> list[dict[str, Any]]:
+        """The runtime's JSON-lines log so far (every level, one record per step included)."""
+        lines = (self.work / "runtime.jsonl").read_text(encoding="utf-8").splitlines()
+        return [json.loads(line) for line in lines if line.strip()]
 
     def events(self, name: str) -> list[dict[str, Any]]:
         return [e for e in self.out.events() if e.get("event") == name]
@@ -261,6 +267,15 @@ def test_uploaded_mission_is_downloaded_flown_and_every_item_reported(mission_ri
     assert m["straight_fraction"] >= 0.2, m  # there are legs to score
     assert m["mean_cross_track_straight_m"] <= HIL_STRAIGHT_MEAN_M, m
     assert m["max_cross_track_m"] <= HIL_MAX_M, m
+
+    # The runtime logs its own view of the path errors with every engaged step.
+    steps = [rec for rec in r.log_records() if rec.get("event") == "step" and "along_m" in rec]
+    assert len(steps) >= 0.5 * len(truth.history.t_s), len(steps)
+    along = np.array([rec["along_m"] for rec in steps])
+    cross = np.array([rec["cross_track_m"] for rec in steps])
+    assert np.all(np.diff(along) >= 0.0)  # progress never goes back
+    assert np.all(np.isfinite(cross)) and np.max(np.abs(cross)) <= HIL_MAX_M + 0.5
+    assert steps[-1]["remaining_m"] <= 3.0, steps[-1]
 
 
 def test_changed_mission_is_picked_up_and_flown_from_where_the_boat_is(mission_rig):
