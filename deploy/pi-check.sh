@@ -33,7 +33,7 @@
 #   PI_CHECK_TOL     max abs difference allowed (default 1e-6)
 #   PI_CHECK_TESTS   pytest paths inside tests/ to run (default: the casadi-free runtime set)
 #   PI_CHECK_COUNT   backends whose per-tick instructions to count (default: none)
-#   PI_CHECK_TICKS   "T1 T2": the two replay lengths whose difference is counted (default "20 60")
+#   PI_CHECK_TICKS   "T1 T2": the two replay lengths whose difference is counted (default "10 30")
 #   CFLAGS_OPT       compiler optimisation for both builds (default -O1)
 #   PY               host Python with numpy+cffi for the x86-64 baseline (default .venv/bin/python)
 # A root is rebuilt only when it is missing, half-made, or its package list changed;
@@ -50,7 +50,7 @@ opt=${CFLAGS_OPT:--O1}
 py=${PY:-$here/.venv/bin/python}
 tests=${PI_CHECK_TESTS:-runtime/test_solver_binding.py runtime/test_sdnotify.py runtime/test_situation.py runtime/test_tracks.py runtime/test_scenario_files.py}
 count_backends=${PI_CHECK_COUNT:-}
-read -r ticks_a ticks_b <<<"${PI_CHECK_TICKS:-20 60}"
+read -r ticks_a ticks_b <<<"${PI_CHECK_TICKS:-10 30}"
 count_scenario=scenarios/colreg/head_on.toml # a tracked vessel ahead: planner, tracker, a slot
 count_seconds=$(awk -v t="$ticks_b" 'BEGIN { print t / 10 + 1 }')
 backends="ipopt sqp rti"
@@ -348,6 +348,10 @@ PY
 count_instructions() { # SUITE ROOT: callgrind totals of two replays per backend, arm64 and x86-64
   local suite=$1 root=$2 b n out
   cp "$work/ticks.json" "$root/opt/pi-check/ticks.json"
+  # Under callgrind (and qemu) every Ipopt solve would hit the frozen max_cpu_time and stop
+  # early, counting the limit instead of the work: both replays run beside the lifted ipopt.opt.
+  cp "$work/ref/ipopt.opt" "$root/opt/pi-check/src/"
+  cp "$work/ref/ipopt.opt" "$work/src/"
   out=$outdir/instructions-$suite.txt
   : >"$out"
   for b in $count_backends; do
