@@ -108,7 +108,8 @@ class ColregConfig:
     association_gate_m: a vessel without an id is the same as last step's vessel whose
         prediction lies within this distance (the controller's ``Vessel`` has no id).
     slow_start_ratio: below this fraction of the route speed the own ship's heading and
-        speed say nothing about its course; it is assessed on its route at route speed.
+        speed say nothing about its course; it is assessed on its route at route speed
+        (except at the route's end, where it is assessed as it moves).
     dead_astern_half_angle_deg: a stand-on vessel acting for an overtaker turns away from
         it, and to starboard when it is within ± this of dead astern (relative bearing 180°).
     """
@@ -291,7 +292,7 @@ class ColregPlanner:
         route_speed = _leg_speed(guidance, prog)
         route_yaw = guidance.point_at(prog.along_m)[2]
         assessed = self.assessor.assess(
-            self._assessed_state(state, route_yaw, route_speed),
+            self._assessed_state(state, route_yaw, route_speed, prog.remaining_m, guidance),
             [seen[i] for i in moving],
         )
         by_index = dict(zip(moving, assessed, strict=True))
@@ -398,11 +399,22 @@ class ColregPlanner:
         return PlannerOutput(ref, tuple(decisions), self._plan, self._rejoining)
 
     def _assessed_state(
-        self, state: np.ndarray, route_yaw: float, route_speed: float
+        self,
+        state: np.ndarray,
+        route_yaw: float,
+        route_speed: float,
+        remaining_m: float,
+        guidance: RouteGuidance,
     ) -> np.ndarray:
-        """Own state for the assessor: a boat still getting up to speed is judged on its route."""
+        """Own state for the assessor: a boat still getting up to speed is judged on its route.
+
+        Not at the route's end: a boat that has stopped there (beside the goal, say, at the end
+        of an offset track) would be judged as sailing on past it at route speed, into risks
+        that never end, and a give-way plan that holds it there.
+        """
         s = np.asarray(state, dtype=float).copy()
-        if s[3] < self.config.slow_start_ratio * route_speed:
+        route_left = remaining_m > guidance.config.arrival_radius_m
+        if route_left and s[3] < self.config.slow_start_ratio * route_speed:
             s[2], s[3], s[4] = route_yaw, route_speed, 0.0
         return s
 
