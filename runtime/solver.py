@@ -44,6 +44,11 @@ BACKENDS = ("ipopt", "sqp", "rti")
 RTI_PARAMETER_DRIFT = 1.0
 HEADER = GENERATED_DIR / "seadrone_mpc.h"
 NREF = 4  # x, y, yaw, u per reference node (the manifest's reference_fields)
+# A warm start is shifted by the elapsed time rounded to this grid (s), so that the shift maps
+# (0.7 ms to build on x86-64) are built once per grid value and not for every step of a real
+# loop, whose measured period jitters by microseconds; 0.5 ms of shift moves a plan by < 1 mm.
+SHIFT_GRID_S = 1e-3
+SHIFT_CACHE_SIZE = 32  # grid values kept (a loop meets a few around its period)
 INERT_OFFSET_M = 1.0e4  # where an unused obstacle slot is parked, relative to the boat
 
 STATUS_SOLVED = "solved"
@@ -255,7 +260,7 @@ class MpcSolver:
         self._t_nodes = np.arange(m.steps + 1) * m.step_s
         self._thrust_lo, self._thrust_hi = (float(v) for v in self.profile.thrust_limits_n)
         self._inert_for = -1  # the slot count the inert bounds below were last set for
-        self._shift_cache: dict[float, tuple[_ShiftMap, _ShiftMap, _ShiftMap, _ShiftMap]] = {}
+        self._shift_cache: dict[int, tuple[_ShiftMap, _ShiftMap, _ShiftMap, _ShiftMap]] = {}
 
     @property
     def steps(self) -> int:
@@ -330,9 +335,11 @@ class MpcSolver:
 
     def _shift_maps(self, elapsed_s: float) -> tuple[_ShiftMap, _ShiftMap, _ShiftMap, _ShiftMap]:
         """The maps that shift ``w``, ``lam_w``, ``lam_g`` and the reference by ``elapsed_s``
-        (built once per distinct shift: a loop uses one or two)."""
-        maps = self._shift_cache.get(elapsed_s)
+        on the :data:`SHIFT_GRID_S` grid (built once per grid value)."""
+        key = round(elapsed_s / SHIFT_GRID_S)
+        maps = self._shift_cache.get(key)
         if maps is None:
+            elapsed_s = key * SHIFT_GRID_S
             b, t = self._blk, self._t_nodes
             k = self.manifest.slots
             # States and dynamics rows at nodes 0..N, thrusts at 0..N-1, slacks and
@@ -352,9 +359,9 @@ class MpcSolver:
             lam_w_map = _ShiftMap.build(n_w, var_blocks[1:], elapsed_s)
             ref_map = _ShiftMap.build(NREF * (len(t)), [(0, NREF, t)], elapsed_s)
             maps = (w_map, lam_w_map, _ShiftMap.build(n_g, con_blocks, elapsed_s), ref_map)
-            if len(self._shift_cache) > 8:
+            if len(self._shift_cache) >= SHIFT_CACHE_SIZE:
                 self._shift_cache.clear()
-            self._shift_cache[elapsed_s] = maps
+            self._shift_cache[key] = maps
         return maps
 
     def _shifted(self, ws: WarmStart, elapsed_s: float, state: np.ndarray | None) -> WarmStart:

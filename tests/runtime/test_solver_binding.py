@@ -110,3 +110,16 @@ def test_a_manifest_that_does_not_match_the_library_is_refused(wamv, tmp_path):
 def test_a_missing_library_is_a_clear_error(wamv, tmp_path):
     with pytest.raises(SolverLoadError, match="not found"):
         MpcSolver.load(wamv, library=tmp_path / "nope.so")
+
+
+def test_a_jittered_period_reuses_one_warm_start_shift(solver):
+    # A real loop's measured period differs by microseconds from step to step; the shift of
+    # the warm start is built once per millisecond, not once per step.
+    nominal = solver._shift_maps(0.1)
+    assert all(solver._shift_maps(0.1 + d) is nominal for d in (3e-6, -4e-6, 1.2e-4, -4.9e-4))
+    assert solver._shift_maps(0.102) is not nominal
+    # The shift is the interpolation between nodes: a reference whose every field grows by 4
+    # per node grows by 4 * 0.1 s / step_s at the first node after 0.1 s.
+    ramp = np.arange(len(solver._t_nodes) * 4, dtype=float)
+    shifted = nominal[3].apply(ramp)
+    assert shifted[:4] == pytest.approx(ramp[:4] + 4.0 * 0.1 / solver.step_s)
