@@ -11,11 +11,14 @@ import json
 import math
 import os
 import tempfile
+from collections.abc import Iterator
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from seadrone.firmware_bridge.telemetry import ground_velocity_from_body
 
 from .colreg import GIVE_WAY_ROLES, STAND_ON_ROLES, ColregCheckConfig, ColregConfig
 from .guidance import DEFAULT_CRUISE_SPEED_M_S
@@ -347,6 +350,16 @@ def colreg_checks(
     return out
 
 
+def _cpa_per_step(
+    history: History, states: np.ndarray, obs_xy: np.ndarray, obstacle: ObstacleSpec
+) -> Iterator[tuple[float, float]]:
+    """(CPA distance, TCPA) towards ``obstacle`` at each recorded step, from the own ship's
+    velocity then (body velocity turned to ENU) and the obstacle's."""
+    for i, s in enumerate(states):
+        v_own = ground_velocity_from_body(s[3], s[4], s[2])
+        yield cpa(s[:2], v_own, obs_xy[i], obstacle.velocity_at(history.t_s[i]))
+
+
 def _past_and_clear(
     scenario: Scenario,
     history: History,
@@ -359,11 +372,8 @@ def _past_and_clear(
     (range opening, clearance above ``release_distance_m``); None if it never is."""
     release_m = (config or ColregCheckConfig()).planner.assessor.release_distance_m
     own_r = scenario.profile.hull_radius_m
-    for i, s in enumerate(states):
-        c, si = math.cos(s[2]), math.sin(s[2])
-        v_own = (c * s[3] - si * s[4], si * s[3] + c * s[4])
-        _, t_cpa = cpa(s[:2], v_own, obs_xy[i], obstacle.velocity_at(history.t_s[i]))
-        gap = math.hypot(*(obs_xy[i] - s[:2])) - own_r - obstacle.radius_m
+    for i, (_, t_cpa) in enumerate(_cpa_per_step(history, states, obs_xy, obstacle)):
+        gap = math.hypot(*(obs_xy[i] - states[i, :2])) - own_r - obstacle.radius_m
         if t_cpa <= 0.0 and gap > release_m:
             return i
     return None
@@ -386,10 +396,7 @@ def _stand_on_trigger(
         plan_cfg.stand_on_action_clearance_m,
         scenario.min_separation_m + plan_cfg.stand_on_margin_m,
     )
-    for i, s in enumerate(states):
-        c, si = math.cos(s[2]), math.sin(s[2])
-        v_own = (c * s[3] - si * s[4], si * s[3] + c * s[4])
-        d_cpa, t_cpa = cpa(s[:2], v_own, obs_xy[i], obstacle.velocity_at(history.t_s[i]))
+    for i, (d_cpa, t_cpa) in enumerate(_cpa_per_step(history, states, obs_xy, obstacle)):
         if (
             d_cpa - own_r - obstacle.radius_m < action_clr
             and t_cpa <= plan_cfg.stand_on_action_time_s
