@@ -51,10 +51,14 @@ demo: setup build
 bench: setup build
 	$(SEADRONE) bench --json out/bench.json
 
+# mypy sees the installed package names through a view of symlinks (scripts/mypy-view), so
+# calls across seadrone.runtime / .firmware_bridge / .design are type-checked.
 lint: setup
 	$(VENV)/bin/ruff check .
 	$(VENV)/bin/ruff format --check .
-	$(VENV)/bin/mypy runtime firmware_bridge
+	scripts/mypy-view .mypy-view
+	cd .mypy-view && ../$(VENV)/bin/mypy --config-file ../pyproject.toml -p seadrone
+	$(PY) scripts/import_graph.py --check
 
 clean:
 	rm -rf generated/build out

@@ -199,11 +199,11 @@ ok "sd_notify as seadrone: $(tail -3 "$T/notify.out" | tr '\n' ' ')"
 # The deployed runtime's MAVLink link against the SITL stub (both from the deployed venv).
 stub_port=$(free_port)
 setsid bash -c "cd /var/lib/seadrone && exec runuser -u seadrone -- env -i PATH=/usr/bin:/bin \
-  $V/bin/python -m seadrone.firmware_bridge.stub --udp 127.0.0.1:$stub_port --duration 30" >"$T/stub.log" 2>&1 &
+  $V/bin/python -m seadrone.firmware_bridge.sitl.stub --udp 127.0.0.1:$stub_port --duration 30" >"$T/stub.log" 2>&1 &
 stub_pid=$!
 as_service "$V/bin/python" -c "
 import sys
-from seadrone.firmware_bridge.link import Link, LinkSettings
+from seadrone.firmware_bridge.mavlink.link import Link, LinkSettings
 with Link(LinkSettings('udpout:127.0.0.1:$stub_port')) as link:
     v = link.wait_vehicle(timeout_s=10.0)
     print(f'vehicle heartbeat: mav_type {v.mav_type} autopilot {v.autopilot} age {v.heartbeat_age_s:.2f} s')

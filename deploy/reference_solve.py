@@ -29,9 +29,9 @@ import sys
 
 import numpy as np
 
-from seadrone.firmware_bridge.vessel import load_profile
-from seadrone.runtime.guidance import GuidanceConfig, RouteGuidance
-from seadrone.runtime.solver import (
+from seadrone.firmware_bridge.vessel.profile import load_profile
+from seadrone.runtime.control.guidance import GuidanceConfig, RouteGuidance
+from seadrone.runtime.control.solver import (
     FAST_LIBRARY_ENV,
     LIBRARY_ENV,
     MpcSolver,

@@ -28,23 +28,24 @@ import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from seadrone.firmware_bridge.actuators import NeutralReason, ThrustCommander
-from seadrone.firmware_bridge.codec import Codec, Message, mavlink2
-from seadrone.firmware_bridge.link import LinkSettings, companion_heartbeat
-from seadrone.firmware_bridge.stub import RoverMode, SitlStub
-from seadrone.firmware_bridge.telemetry import (
+from seadrone.firmware_bridge.mavlink.actuators import NeutralReason, ThrustCommander
+from seadrone.firmware_bridge.mavlink.ardupilot import RoverMode
+from seadrone.firmware_bridge.mavlink.codec import Codec, Message, mavlink2
+from seadrone.firmware_bridge.mavlink.link import LinkSettings, companion_heartbeat
+from seadrone.firmware_bridge.mavlink.telemetry import (
     DEFAULT_MESSAGE_RATES_HZ,
     StaleTelemetry,
     Telemetry,
-    ground_velocity_from_body,
 )
-from seadrone.runtime.controller import Controller
-from seadrone.runtime.hil import recommended_stub_settings, world_from_scenario
-from seadrone.runtime.loop import Traffic
-from seadrone.runtime.scenario import Scenario, load_scenario, with_vessel
-from seadrone.runtime.simulate import controller_config
-from seadrone.runtime.solver import MpcSolver
-from seadrone.runtime.state_filter import PositionFilter
+from seadrone.firmware_bridge.sitl.stub import SitlStub
+from seadrone.firmware_bridge.vessel.frames import ground_velocity_from_body
+from seadrone.runtime.control.controller import Controller
+from seadrone.runtime.control.solver import MpcSolver
+from seadrone.runtime.control.state_filter import PositionFilter
+from seadrone.runtime.evaluation.hil import recommended_stub_settings, world_from_scenario
+from seadrone.runtime.evaluation.scenario import Scenario, load_scenario, with_vessel
+from seadrone.runtime.evaluation.simulate import controller_config
+from seadrone.runtime.service.loop import Traffic
 
 CONTROL_PERIOD_S = 0.1
 TRAFFIC_MAX_AGE_S = 10.0
@@ -116,8 +117,11 @@ class OnboardTick:
             return self._take()
         x = state.as_array()
         if self.controller is None:
-            self.controller = Controller.for_scenario(
-                self.scenario, self.solver, controller_config(self.scenario)
+            self.controller = Controller.for_route(
+                self.scenario.route,
+                self.scenario.profile,
+                self.solver,
+                controller_config(self.scenario),
             )
         x[0], x[1] = self.position_filter.update(
             x[0], x[1], ground_velocity_from_body(x[3], x[4], x[2]), state.received_s, now_s

@@ -21,15 +21,21 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from seadrone.firmware_bridge.plant import Plant
-from seadrone.runtime.controller import Controller
-from seadrone.runtime.metrics import TrafficFreeTimes, within_goal, write_json_atomic
-from seadrone.runtime.scenario import Scenario, load_scenario, with_vessel
-from seadrone.runtime.simulate import controller_config, simulate, vessels_at
-from seadrone.runtime.solver import BACKENDS, MpcSolver
-
-from .codegen import build_solver
-from .ocp import load_config
+from seadrone.design.codegen import build_solver
+from seadrone.design.ocp import load_config
+from seadrone.firmware_bridge.vessel.plant import Plant
+from seadrone.firmware_bridge.vessel.settings import write_json_atomic
+from seadrone.runtime.control.controller import Controller
+from seadrone.runtime.control.route import within_goal
+from seadrone.runtime.control.solver import BACKENDS, MpcSolver
+from seadrone.runtime.evaluation.baseline import path_following_metrics, simulate_baseline
+from seadrone.runtime.evaluation.scenario import ObstacleSpec, Scenario, load_scenario, with_vessel
+from seadrone.runtime.evaluation.simulate import (
+    controller_config,
+    simulate,
+    traffic_free_times,
+    vessels_at,
+)
 
 REPO = Path(__file__).resolve().parent.parent
 THESIS = REPO / "scenarios" / "thesis"
@@ -37,7 +43,7 @@ COLREG = REPO / "scenarios" / "colreg"
 PATHS = REPO / "scenarios" / "paths"
 
 
-def _stats(ms: list[float], iters: list[int]) -> dict[str, float]:
+def _stats(ms: list[float], iters: list[int]) -> dict[str, Any]:
     a = np.asarray(ms)
     return {
         "median_ms": round(float(np.median(a)), 3),
@@ -61,7 +67,7 @@ def timed_loop(sc: Scenario, backend: str) -> LoopTimes:
     """One closed loop on ``backend``, recording each step's time and exact problem."""
     cfg = controller_config(sc)
     solver = MpcSolver.load(sc.profile, weights=cfg.weights or None, backend=backend)
-    ctrl = Controller.for_scenario(sc, solver, cfg)
+    ctrl = Controller.for_route(sc.route, sc.profile, solver, cfg)
     plant = Plant(sc.profile, np.array(sc.start_state), np.array(sc.current_enu_m_s))
     out = LoopTimes([], [], [], 0, [])
     period = cfg.control_period_s
@@ -103,7 +109,7 @@ def seed_style_times(
 def closed_loop_comparison(files: list[Path]) -> list[dict[str, Any]]:
     """Every scenario on every backend: final-state difference to Ipopt and outcomes."""
     rows = []
-    traffic_free = TrafficFreeTimes()  # the suite's scenarios share routes: one twin each
+    traffic_free = traffic_free_times()  # the suite's scenarios share routes: one twin each
     for f in files:
         sc = load_scenario(f)
         results = {b: simulate(sc, backend=b, traffic_free=traffic_free).result for b in BACKENDS}
@@ -136,7 +142,6 @@ def closed_loop_comparison(files: list[Path]) -> list[dict[str, Any]]:
 def path_following_comparison(files: list[Path]) -> dict[str, Any]:
     """The MPC against the line-of-sight baseline on every path scenario, scored by the same
     code (``runtime.baseline.path_following_metrics``)."""
-    from seadrone.runtime.baseline import path_following_metrics, simulate_baseline
 
     out: dict[str, Any] = {}
     for f in files:
@@ -172,8 +177,6 @@ def slot_scaling(sc: Scenario) -> dict[str, Any]:
     obstacle plus four stationary ones placed 20-30 m beside the route (in the slots, so
     in the problem, but never in the way)."""
     from dataclasses import replace as dc_replace
-
-    from seadrone.runtime.scenario import ObstacleSpec
 
     extra = tuple(
         ObstacleSpec(x_m=x, y_m=y, radius_m=1.5, speed_m_s=0.0, yaw_rad=0.0, name=f"extra{i}")
@@ -224,7 +227,7 @@ def run_bench(args: argparse.Namespace) -> int:
         "machine": {
             "cpu": platform.processor() or platform.machine(),
             "python": platform.python_version(),
-            "casadi": ca.__version__,
+            "casadi": ca.CasadiMeta.version(),
             "load_average_1min": round(os.getloadavg()[0], 2),
         },
     }

@@ -28,11 +28,17 @@ from typing import Any
 
 import casadi as ca
 
-from seadrone.firmware_bridge.vessel import DEFAULT_PROFILE, MODEL_PARAMETER_NAMES, load_profile
+from seadrone.design import model as vm
+from seadrone.design.c_source import fill, splice
+from seadrone.design.codegen_fast import generate_fast
+from seadrone.design.ocp import NOBS, NREF, WEIGHT_NAMES, OcpConfig, build_nlp, load_config
+from seadrone.firmware_bridge.vessel.profile import (
+    DEFAULT_PROFILE,
+    MODEL_PARAMETER_NAMES,
+    load_profile,
+)
+from seadrone.firmware_bridge.vessel.settings import write_text_atomic
 from seadrone.generated import GENERATED_DIR
-
-from . import model as vm
-from .ocp import NOBS, NREF, WEIGHT_NAMES, OcpConfig, build_nlp, load_config
 
 NAME = "seadrone_mpc"
 CASADI_FUNCTION = "mpc_ipopt"  # must not collide with CasADi's "seadrone_mpc_" prefix
@@ -66,13 +72,6 @@ def _c_option(call_target: str, key: str, value: Any) -> str:
     if isinstance(value, float):
         return f'  AddIpoptNumOption({call_target}, "{key}", {value!r});'
     return f'  AddIpoptStrOption({call_target}, "{key}", "{value}");'
-
-
-def _splice(src: str, anchor: str, replacement: str) -> str:
-    count = src.count(anchor)
-    if count != 1:
-        raise RuntimeError(f"codegen splice point found {count} times, expected once: {anchor!r}")
-    return src.replace(anchor, replacement)
 
 
 HOOKS_PRELUDE = """
@@ -165,30 +164,12 @@ const char* seadrone_mpc_manifest_id(void);
 """
 
 
-def _fill(template: str, **values: Any) -> str:
-    for k, v in values.items():
-        template = template.replace(f"@{k}@", str(v))
-    return template
-
-
-def _write_atomic(path: Path, text: str) -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as f:
-            f.write(text)
-        os.chmod(tmp, 0o644)  # mkstemp makes 0600; these are ordinary source files
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
 def manifest(cfg: OcpConfig, c_sha256: str, fast: dict[str, Any]) -> dict[str, Any]:
     _, lay = build_nlp(cfg)
     profile = load_profile(DEFAULT_PROFILE)
     return {
         "name": NAME,
-        "casadi_version": ca.__version__,
+        "casadi_version": ca.CasadiMeta.version(),
         "solver": "ipopt",
         "horizon": {"steps": cfg.steps, "step_s": cfg.step_s, "rk4_substeps": cfg.rk4_substeps},
         "obstacle_slots": cfg.obstacle_slots,
@@ -236,36 +217,36 @@ def generate(out_dir: Path = GENERATED_DIR, cfg: OcpConfig | None = None) -> dic
         src = (Path(tmp) / f"{NAME}.c").read_text(encoding="utf-8")
 
     warm = "\n".join(_c_option("ipopt", k, v) for k, v in cfg.ipopt_warm.items())
-    prelude = _fill(HOOKS_PRELUDE, WARM=warm)
-    src = _splice(src, "void casadi_ipopt_presolve(", prelude + "\nvoid casadi_ipopt_presolve(")
-    src = _splice(
+    prelude = fill(HOOKS_PRELUDE, WARM=warm)
+    src = splice(src, "void casadi_ipopt_presolve(", prelude + "\nvoid casadi_ipopt_presolve(")
+    src = splice(
         src,
         "                p->eval_jac_g, p->eval_h);\n}",
         "                p->eval_jac_g, p->eval_h);\n"
         "  SetIntermediateCallback(d->ipopt, seadrone_intermediate_cb);\n}",
     )
     # Warm options must come after CasADi's AddIpopt*Option calls, which follow presolve.
-    src = _splice(
+    src = splice(
         src,
         '  AddIpoptStrOption(d->ipopt, "linear_solver","mumps");\n  casadi_ipopt_solve(d);',
         '  AddIpoptStrOption(d->ipopt, "linear_solver","mumps");\n'
         "  seadrone_add_warm_options(d->ipopt);\n"
         "  casadi_ipopt_solve(d);",
     )
-    src = _splice(
+    src = splice(
         src,
         "  FreeIpoptProblem(d->ipopt);\n",
         "  seadrone_ipopt_status = (int) d->status;\n  FreeIpoptProblem(d->ipopt);\n",
     )
     dims = dict(NW=lay.n_w, NG=lay.n_g, NP=lay.n_p, N=cfg.steps, K=cfg.obstacle_slots)
-    header = _fill(HEADER_TEMPLATE, **dims)
+    header = fill(HEADER_TEMPLATE, **dims)
     body_hash = hashlib.sha256(src.encode()).hexdigest()[:16]
     src += "\n" + "".join(
         f"#define SEADRONE_MPC_{name} {dims[key]}\n"
         for name, key in (("N_W", "NW"), ("N_G", "NG"), ("N_P", "NP"))
     )
     src += f'#define SEADRONE_MPC_MANIFEST_ID "{body_hash}"\n'
-    src += _fill(
+    src += fill(
         API_TEMPLATE,
         FN=CASADI_FUNCTION,
         SZ_ARG=solver.sz_arg(),
@@ -274,7 +255,6 @@ def generate(out_dir: Path = GENERATED_DIR, cfg: OcpConfig | None = None) -> dic
         SZ_W=solver.sz_w(),
     )
     c_sha = hashlib.sha256(src.encode()).hexdigest()
-    from .codegen_fast import generate_fast
 
     fast = generate_fast(out_dir, cfg)
     man = manifest(cfg, c_sha, fast)
@@ -287,9 +267,9 @@ def generate(out_dir: Path = GENERATED_DIR, cfg: OcpConfig | None = None) -> dic
         "sqp_h": out_dir / "seadrone_sqp.h",
         "manifest": out_dir / "manifest.json",
     }
-    _write_atomic(paths["c"], src)
-    _write_atomic(paths["h"], header)
-    _write_atomic(paths["manifest"], json.dumps(man, indent=2, sort_keys=False) + "\n")
+    write_text_atomic(paths["c"], src)
+    write_text_atomic(paths["h"], header)
+    write_text_atomic(paths["manifest"], json.dumps(man, indent=2, sort_keys=False) + "\n")
     return paths
 
 

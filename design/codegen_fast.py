@@ -41,10 +41,10 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
+from seadrone.design.c_source import fill, splice
+from seadrone.design.ocp import OcpConfig, ParameterLayout, build_gauss_newton, load_config
+from seadrone.firmware_bridge.vessel.settings import write_text_atomic
 from seadrone.generated import GENERATED_DIR
-
-from .codegen import _fill, _splice, _write_atomic
-from .ocp import OcpConfig, ParameterLayout, build_gauss_newton, load_config
 
 NAME = "seadrone_sqp"
 
@@ -376,17 +376,17 @@ def _variant_c(variants: list[QpVariant]) -> tuple[str, str]:
 
 def _splice_hooks(src: str, cfg: OcpConfig) -> str:
     max_iter = int(cfg.sqp["max_iter"])
-    src = _splice(
-        src, "static int casadi_f0(", _fill(HOOKS, MAXITER=max_iter) + "\nstatic int casadi_f0("
+    src = splice(
+        src, "static int casadi_f0(", fill(HOOKS, MAXITER=max_iter) + "\nstatic int casadi_f0("
     )
-    src = _splice(
+    src = splice(
         src,
         f"    if (iter_count >= {max_iter}) break;",
         "    if (iter_count >= seadrone_sqp_max_iter) break;",
     )
     conv = f"pr_inf < {cfg.sqp['tol_pr']!r} && du_inf < {cfg.sqp['tol_du']!r}) break;"
-    src = _splice(src, conv, conv.replace(") break;", ") { seadrone_sqp_converged = 1; break; }"))
-    return _splice(
+    src = splice(src, conv, conv.replace(") break;", ") { seadrone_sqp_converged = 1; break; }"))
+    return splice(
         src,
         "    iter_count++;\n",
         "    iter_count++;\n    seadrone_sqp_iterations = (int) iter_count;\n",
@@ -413,7 +413,7 @@ def generate_fast(out_dir: Path = GENERATED_DIR, cfg: OcpConfig | None = None) -
     nnz_h = data.sparsity_out(0).nnz()
     nnz_j = data.sparsity_out(2).nnz()
     tables, rows = _variant_c(variants)
-    api = _fill(
+    api = fill(
         API,
         N_W=fp.layout.n_w,
         N_G=fp.layout.n_g,
@@ -429,11 +429,11 @@ def generate_fast(out_dir: Path = GENERATED_DIR, cfg: OcpConfig | None = None) -
     )
     # The id covers everything but itself: CasADi's code, the hooks, the API and its tables.
     body_id = hashlib.sha256((src + api).encode()).hexdigest()[:16]
-    src += _fill(api, ID=body_id)
-    header = _fill(HEADER, NNZ_H=nnz_h, NNZ_J=nnz_j)
+    src += fill(api, ID=body_id)
+    header = fill(HEADER, NNZ_H=nnz_h, NNZ_J=nnz_j)
     out_dir.mkdir(parents=True, exist_ok=True)
-    _write_atomic(out_dir / f"{NAME}.c", src)
-    _write_atomic(out_dir / f"{NAME}.h", header)
+    write_text_atomic(out_dir / f"{NAME}.c", src)
+    write_text_atomic(out_dir / f"{NAME}.h", header)
     return {
         "manifest_id": body_id,
         "c_sha256": hashlib.sha256(src.encode()).hexdigest(),

@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import casadi as ca
 
-from seadrone.firmware_bridge.vessel import MODEL_PARAMETER_NAMES
+from seadrone.firmware_bridge.vessel.profile import MODEL_PARAMETER_NAMES
 
 NX = 6
 NU = 2

@@ -38,9 +38,8 @@ from typing import Any
 
 import casadi as ca
 
-from seadrone.firmware_bridge.settings import Table, load_toml
-
-from . import model as vm
+from seadrone.design import model as vm
+from seadrone.firmware_bridge.vessel.settings import Table, load_toml
 
 CONFIG_PATH = Path(__file__).resolve().parent / "mpc.toml"
 NREF = 4  # x, y, yaw, u per node
@@ -223,7 +222,7 @@ def _build(cfg: OcpConfig) -> tuple[dict[str, ca.SX], ParameterLayout, ca.SX]:
     add(wv["terminal_velocity"], X[5, n])
 
     sep = []
-    linear = 0
+    linear: Any = 0  # a casadi SX once the first slack is added
     for k in range(1, n + 1):
         for j in range(k_slots):
             ox = obs[0, j] + obs[2, j] * (k * dt)

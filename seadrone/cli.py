@@ -15,21 +15,22 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
-    from seadrone.firmware_bridge.telemetry import GeodeticOrigin
+    from seadrone.firmware_bridge.vessel.frames import GeodeticOrigin
+    from seadrone.runtime.evaluation.scenario import Scenario
 
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT, EXIT_SOLVER, EXIT_MISSING_EXTRA = 0, 1, 2, 3, 4
 REPO = Path(__file__).resolve().parent.parent
 THESIS_SCENARIOS = REPO / "scenarios" / "thesis"
 
 
-def _load(path: str, vessel: str | None):  # type: ignore[no-untyped-def]
-    from seadrone.runtime.scenario import load_scenario, with_vessel
+def _load(path: str, vessel: str | None) -> Scenario:
+    from seadrone.runtime.evaluation.scenario import load_scenario, with_vessel
 
     sc = load_scenario(path)
     return with_vessel(sc, vessel) if vessel else sc
 
 
-def _summary(r: dict) -> str:  # type: ignore[type-arg]
+def _summary(r: dict[str, Any]) -> str:
     sep = "-" if r["min_separation_m"] is None else f"{r['min_separation_m']:.2f}"
     head = "-" if r["heading_error_deg"] is None else f"{r['heading_error_deg']:.2f}"
     ttg = "-" if r["time_to_goal_s"] is None else f"{r['time_to_goal_s']:.1f}"
@@ -47,8 +48,9 @@ SUMMARY_HEADER = (
 
 
 def cmd_simulate(args: argparse.Namespace) -> int:
-    from seadrone.runtime.metrics import write_csv_atomic, write_json_atomic
-    from seadrone.runtime.simulate import simulate
+    from seadrone.firmware_bridge.vessel.settings import write_json_atomic
+    from seadrone.runtime.evaluation.results import write_csv_atomic
+    from seadrone.runtime.evaluation.simulate import simulate
 
     sc = _load(args.scenario, args.vessel)
     run = simulate(sc, backend=args.solver)
@@ -57,7 +59,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     if args.csv:
         write_csv_atomic(args.csv, run.history)
     if args.plot:
-        from seadrone.runtime.plot import plot_run
+        from seadrone.runtime.evaluation.plot import plot_run
 
         plot_run(sc, run.history, args.plot)
     print(SUMMARY_HEADER)
@@ -66,15 +68,15 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
-    from seadrone.runtime.metrics import TrafficFreeTimes, write_json_atomic
-    from seadrone.runtime.plot import PlotUnavailable, plot_run
-    from seadrone.runtime.simulate import simulate
+    from seadrone.firmware_bridge.vessel.settings import write_json_atomic
+    from seadrone.runtime.evaluation.plot import PlotUnavailable, plot_run
+    from seadrone.runtime.evaluation.simulate import simulate, traffic_free_times
 
     out = Path(args.out)
     files = sorted(THESIS_SCENARIOS.glob("*.toml"))
     print(SUMMARY_HEADER)
     ok = True
-    traffic_free = TrafficFreeTimes()  # scenarios that share a route share its twin run
+    traffic_free = traffic_free_times()  # scenarios that share a route share its twin run
     for vessel in args.vessels:
         for f in files:
             sc = _load(str(f), vessel)
@@ -92,16 +94,16 @@ def cmd_demo(args: argparse.Namespace) -> int:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    from seadrone.runtime.config import load_runtime_config
-    from seadrone.runtime.loop import run_runtime
+    from seadrone.runtime.service.config import load_runtime_config
+    from seadrone.runtime.service.loop import run_runtime
 
     config = load_runtime_config(args.config)
     return run_runtime(config, sim_arm=args.sim_arm, summary_path=args.summary)
 
 
 def _origin(text: str) -> GeodeticOrigin:
-    from seadrone.firmware_bridge.settings import SettingsError
-    from seadrone.firmware_bridge.telemetry import GeodeticOrigin
+    from seadrone.firmware_bridge.mavlink.telemetry import GeodeticOrigin
+    from seadrone.firmware_bridge.vessel.settings import SettingsError
 
     try:
         lat, lon = (float(v) for v in text.split(","))
@@ -111,17 +113,21 @@ def _origin(text: str) -> GeodeticOrigin:
 
 
 def cmd_sitl(args: argparse.Namespace) -> int:
-    from seadrone.firmware_bridge.codec import SigningKeyError, load_signing_key
-    from seadrone.firmware_bridge.pty_link import PtyPair, open_pty_pair
-    from seadrone.firmware_bridge.settings import SettingsError
-    from seadrone.firmware_bridge.stub import StubSettings
-    from seadrone.firmware_bridge.transport import (
+    from seadrone.firmware_bridge.mavlink.codec import SigningKeyError, load_signing_key
+    from seadrone.firmware_bridge.mavlink.transport import (
         FdTransport,
         SerialTransport,
         Transport,
         UdpTransport,
     )
-    from seadrone.runtime.hil import SerialLineEmulation, recommended_stub_settings, sitl_main
+    from seadrone.firmware_bridge.sitl.pty import PtyPair, open_pty_pair
+    from seadrone.firmware_bridge.sitl.stub import StubSettings
+    from seadrone.firmware_bridge.vessel.settings import SettingsError
+    from seadrone.runtime.evaluation.hil import (
+        SerialLineEmulation,
+        recommended_stub_settings,
+        sitl_main,
+    )
 
     sc = _load(args.scenario, args.vessel)
     origin = _origin(args.origin)
@@ -172,8 +178,8 @@ def cmd_sitl(args: argparse.Namespace) -> int:
 
 
 def cmd_hil(args: argparse.Namespace) -> int:
-    from seadrone.runtime.hil import HilError, HilOptions, run_hil
-    from seadrone.runtime.metrics import write_json_atomic
+    from seadrone.firmware_bridge.vessel.settings import write_json_atomic
+    from seadrone.runtime.evaluation.hil import HilError, HilOptions, run_hil
 
     sc = _load(args.scenario, args.vessel)
     options = HilOptions(
@@ -197,7 +203,7 @@ def cmd_hil(args: argparse.Namespace) -> int:
     if args.json:
         write_json_atomic(args.json, r)
     if args.plot:
-        from seadrone.runtime.plot import plot_run
+        from seadrone.runtime.evaluation.plot import plot_run
 
         plot_run(run.scenario, run.history, args.plot, title=f"HIL {args.baud} baud")
     print(HIL_HEADER)
@@ -345,8 +351,8 @@ def build_parser() -> argparse.ArgumentParser:
         help="the runtime's MPC backend ([solver] backend)",
     )
     h.set_defaults(func=cmd_hil)
-    from seadrone.runtime.doctor import add_parser as add_doctor
-    from seadrone.runtime.montecarlo import add_parser as add_montecarlo
+    from seadrone.runtime.evaluation.montecarlo import add_parser as add_montecarlo
+    from seadrone.runtime.service.doctor import add_parser as add_doctor
 
     add_doctor(sub)
     add_montecarlo(sub)
@@ -354,7 +360,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    from seadrone.firmware_bridge.settings import SettingsError
+    from seadrone.firmware_bridge.vessel.settings import SettingsError
 
     args = build_parser().parse_args(argv)
     try:
@@ -372,7 +378,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             return EXIT_MISSING_EXTRA
         raise
     except Exception as e:
-        from seadrone.runtime.solver import SolverLoadError
+        from seadrone.runtime.control.solver import SolverLoadError
 
         if isinstance(e, SolverLoadError):
             print(f"seadrone: {e}", file=sys.stderr)

@@ -17,13 +17,13 @@ def repo() -> Path:
 
 @pytest.fixture(scope="session")
 def wamv():
-    from seadrone.firmware_bridge.vessel import load_profile
+    from seadrone.firmware_bridge.vessel.profile import load_profile
 
     return load_profile("wamv")
 
 
 @pytest.fixture(scope="session")
 def thesis_profile():
-    from seadrone.firmware_bridge.vessel import load_profile
+    from seadrone.firmware_bridge.vessel.profile import load_profile
 
     return load_profile("thesis")

@@ -16,8 +16,8 @@ import pytest
 
 from seadrone.design.codegen import build_solver
 from seadrone.design.ocp import load_config
-from seadrone.runtime.guidance import GuidanceConfig, RouteGuidance
-from seadrone.runtime.solver import MpcSolver, Obstacle
+from seadrone.runtime.control.guidance import GuidanceConfig, RouteGuidance
+from seadrone.runtime.control.solver import MpcSolver, Obstacle
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -108,8 +108,8 @@ def test_the_314_build_path_compiles_and_gives_the_same_answer(compiled, tmp_pat
     plan = solver.solve(state, ref, obstacles, previous_thrust=(80.0, 90.0))
     code = f"""
 import json, numpy as np
-from seadrone.firmware_bridge.vessel import load_profile
-from seadrone.runtime.solver import MpcSolver
+from seadrone.firmware_bridge.vessel.profile import load_profile
+from seadrone.runtime.control.solver import MpcSolver
 import tests.design.test_generated_vs_interpreted as t
 s = MpcSolver.load(load_profile("wamv"), library={str(out)!r})
 state, ref, obs = t.reference_problem(s)

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from seadrone.design import model as vm
-from seadrone.firmware_bridge.plant import Plant, vessel_derivatives
+from seadrone.firmware_bridge.vessel.plant import Plant, vessel_derivatives
 
 
 def casadi_rollout(profile, x0, thrust, seconds, dt=0.1):

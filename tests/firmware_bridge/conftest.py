@@ -11,9 +11,9 @@ from typing import Any
 
 import pytest
 
-from seadrone.firmware_bridge.link import Link, LinkSettings
-from seadrone.firmware_bridge.stub import SitlStub, StubSettings, StubWorld
-from seadrone.firmware_bridge.transport import UdpTransport
+from seadrone.firmware_bridge.mavlink.link import Link, LinkSettings
+from seadrone.firmware_bridge.mavlink.transport import UdpTransport
+from seadrone.firmware_bridge.sitl.stub import SitlStub, StubSettings, StubWorld
 
 LOOPBACK = "127.0.0.1"
 #: Generous: these bound waits on a loaded 2-core CI machine, they are not timing claims.

@@ -9,15 +9,15 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from seadrone.firmware_bridge.actuators import (
+from seadrone.firmware_bridge.mavlink.actuators import (
     RC_IGNORE,
     NeutralReason,
     ThrustCommander,
     guard,
     rc_override_message,
 )
-from seadrone.firmware_bridge.codec import Codec, mavlink2
-from seadrone.firmware_bridge.vessel import load_profile
+from seadrone.firmware_bridge.mavlink.codec import Codec, mavlink2
+from seadrone.firmware_bridge.vessel.profile import load_profile
 
 deterministic = settings(derandomize=True, deadline=None, database=None, max_examples=400)
 PROFILES = [load_profile("wamv"), load_profile("thesis")]

@@ -1,11 +1,11 @@
 """The link budget at our default rates fits half of a 57600 baud UART, and the committed
-LINK_BUDGET.md is what the code computes (regenerate: see firmware_bridge/budget.py)."""
+LINK_BUDGET.md is what the code computes (regenerate: see firmware_bridge/sitl/budget.py)."""
 
 from __future__ import annotations
 
 from pathlib import Path
 
-from seadrone.firmware_bridge import budget
+from seadrone.firmware_bridge.sitl import budget
 
 BUDGET_MD = Path(budget.__file__).with_name("LINK_BUDGET.md")
 

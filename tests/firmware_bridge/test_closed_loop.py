@@ -8,9 +8,10 @@ import time
 import numpy as np
 import pytest
 
-from seadrone.firmware_bridge.actuators import RECOMMENDED_ARDUPILOT_PARAMS, ThrustCommander
-from seadrone.firmware_bridge.codec import read_tlog
-from seadrone.firmware_bridge.telemetry import (
+from seadrone.firmware_bridge.mavlink.actuators import ThrustCommander
+from seadrone.firmware_bridge.mavlink.ardupilot import RECOMMENDED_ARDUPILOT_PARAMS
+from seadrone.firmware_bridge.mavlink.codec import read_tlog
+from seadrone.firmware_bridge.mavlink.telemetry import (
     DEFAULT_MESSAGE_RATES_HZ,
     StaleTelemetry,
     Telemetry,

@@ -9,7 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from seadrone.firmware_bridge.telemetry import (
+from seadrone.firmware_bridge.vessel.frames import (
     GeodeticOrigin,
     body_velocity_from_ground,
     enu_to_geodetic,

@@ -7,18 +7,19 @@ import socket
 
 import pytest
 
-from seadrone.firmware_bridge.codec import Codec, read_tlog
-from seadrone.firmware_bridge.codec import mavlink2 as m
-from seadrone.firmware_bridge.link import (
+from seadrone.firmware_bridge.mavlink.ardupilot import RoverMode
+from seadrone.firmware_bridge.mavlink.codec import Codec, read_tlog
+from seadrone.firmware_bridge.mavlink.codec import mavlink2 as m
+from seadrone.firmware_bridge.mavlink.link import (
     CommandRefused,
     Link,
     LinkDownError,
     LinkSettings,
     MessageTimeout,
 )
-from seadrone.firmware_bridge.pty_link import open_pty_pair
-from seadrone.firmware_bridge.stub import RoverMode, SitlStub, StubWorld
-from seadrone.firmware_bridge.transport import Endpoint, FdTransport
+from seadrone.firmware_bridge.mavlink.transport import Endpoint, FdTransport
+from seadrone.firmware_bridge.sitl.pty import open_pty_pair
+from seadrone.firmware_bridge.sitl.stub import SitlStub, StubWorld
 
 from .conftest import LOOPBACK, WAIT_S, wait_until
 

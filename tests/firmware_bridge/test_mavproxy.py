@@ -11,7 +11,8 @@ from pathlib import Path
 
 import pytest
 
-from seadrone.firmware_bridge.stub import RoverMode, StubSettings
+from seadrone.firmware_bridge.mavlink.ardupilot import RoverMode
+from seadrone.firmware_bridge.sitl.stub import StubSettings
 
 from .conftest import LOOPBACK, WAIT_S, wait_until
 

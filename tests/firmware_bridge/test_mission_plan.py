@@ -10,10 +10,10 @@ from typing import Any
 
 import pytest
 
-from seadrone.firmware_bridge.codec import Codec
-from seadrone.firmware_bridge.codec import mavlink2 as m
-from seadrone.firmware_bridge.link import Link, LinkSettings
-from seadrone.firmware_bridge.mission import (
+from seadrone.firmware_bridge.mavlink.codec import Codec
+from seadrone.firmware_bridge.mavlink.codec import mavlink2 as m
+from seadrone.firmware_bridge.mavlink.link import Link, LinkSettings
+from seadrone.firmware_bridge.mavlink.mission import (
     MAV_CMD_DO_CHANGE_SPEED,
     MAV_CMD_NAV_WAYPOINT,
     MissionClient,
@@ -24,9 +24,9 @@ from seadrone.firmware_bridge.mission import (
     load_plan,
     mission_route,
 )
-from seadrone.firmware_bridge.settings import SettingsError
-from seadrone.firmware_bridge.telemetry import GeodeticOrigin, enu_to_geodetic
-from seadrone.firmware_bridge.transport import UdpTransport
+from seadrone.firmware_bridge.mavlink.transport import UdpTransport
+from seadrone.firmware_bridge.vessel.frames import GeodeticOrigin, enu_to_geodetic
+from seadrone.firmware_bridge.vessel.settings import SettingsError
 
 from .conftest import LOOPBACK, WAIT_S, wait_until
 
@@ -285,7 +285,7 @@ longitude_deg = 10.3995
 
 
 def test_runtime_config_takes_plan_and_vehicle_sources(tmp_path):
-    from seadrone.runtime.config import load_runtime_config
+    from seadrone.runtime.service.config import load_runtime_config
 
     _write(tmp_path, _plan([_wp(0, 30, 1), _speed(2.0, 2), _wp(30, 30, 3)]), "survey.plan")
     cfg_path = tmp_path / "boat.toml"
@@ -310,7 +310,7 @@ def test_runtime_config_takes_plan_and_vehicle_sources(tmp_path):
     ],
 )
 def test_runtime_config_refuses_bad_mission_sources(tmp_path, mission, key, reason):
-    from seadrone.runtime.config import load_runtime_config
+    from seadrone.runtime.service.config import load_runtime_config
 
     _write(tmp_path, "{oops", "bad.plan")
     cfg_path = tmp_path / "boat.toml"

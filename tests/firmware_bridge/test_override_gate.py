@@ -3,8 +3,9 @@ expiry after RC_OVERRIDE_TIME -> neutral thrust and, with FS_GCS_ENABLE, HOLD.""
 
 from __future__ import annotations
 
-from seadrone.firmware_bridge.codec import mavlink2 as m
-from seadrone.firmware_bridge.stub import RoverMode, StubSettings
+from seadrone.firmware_bridge.mavlink.ardupilot import RoverMode
+from seadrone.firmware_bridge.mavlink.codec import mavlink2 as m
+from seadrone.firmware_bridge.sitl.stub import StubSettings
 
 from .conftest import WAIT_S, quiet_world, wait_until
 

@@ -12,12 +12,12 @@ import numpy as np
 import pytest
 import serial
 
-from seadrone.firmware_bridge.codec import Codec
-from seadrone.firmware_bridge.codec import mavlink2 as m
-from seadrone.firmware_bridge.pty_link import open_pty_pair
-from seadrone.firmware_bridge.stub import SitlStub, StubWorld
-from seadrone.firmware_bridge.telemetry import Telemetry, TelemetrySettings
-from seadrone.firmware_bridge.transport import FdTransport
+from seadrone.firmware_bridge.mavlink.codec import Codec
+from seadrone.firmware_bridge.mavlink.codec import mavlink2 as m
+from seadrone.firmware_bridge.mavlink.telemetry import Telemetry, TelemetrySettings
+from seadrone.firmware_bridge.mavlink.transport import FdTransport
+from seadrone.firmware_bridge.sitl.pty import open_pty_pair
+from seadrone.firmware_bridge.sitl.stub import SitlStub, StubWorld
 
 from .conftest import WAIT_S, wait_until
 
@@ -78,13 +78,13 @@ def test_link_ignores_garbage_between_vehicle_frames(stubs):
 
 @pytest.mark.hil
 def test_stub_process_serves_the_runtime_over_a_pty(tmp_path, stubs):
-    """The HIL path: ``python -m seadrone.firmware_bridge.stub --pty`` in its own process,
+    """The HIL path: ``python -m seadrone.firmware_bridge.sitl.stub --pty`` in its own process,
     the runtime side opening the printed path with pyserial."""
     link_path = tmp_path / "ttySTUB"
     cmd = [
         sys.executable,
         "-m",
-        "seadrone.firmware_bridge.stub",
+        "seadrone.firmware_bridge.sitl.stub",
         "--pty",
         str(link_path),
         "--duration",

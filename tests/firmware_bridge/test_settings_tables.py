@@ -6,9 +6,9 @@ import tomllib
 
 import pytest
 
-from seadrone.firmware_bridge.link import LinkSettings
-from seadrone.firmware_bridge.settings import SettingsError, Table
-from seadrone.firmware_bridge.stub import StubSettings, StubWorld, main
+from seadrone.firmware_bridge.mavlink.link import LinkSettings
+from seadrone.firmware_bridge.sitl.stub import StubSettings, StubWorld, main
+from seadrone.firmware_bridge.vessel.settings import SettingsError, Table
 
 
 def table(text: str) -> Table:

@@ -4,11 +4,12 @@ from __future__ import annotations
 
 import pytest
 
-from seadrone.firmware_bridge.actuators import ThrustCommander
-from seadrone.firmware_bridge.codec import SigningKeyError, load_signing_key
-from seadrone.firmware_bridge.codec import mavlink2 as m
-from seadrone.firmware_bridge.link import CommandTimeout
-from seadrone.firmware_bridge.stub import RoverMode, StubSettings
+from seadrone.firmware_bridge.mavlink.actuators import ThrustCommander
+from seadrone.firmware_bridge.mavlink.ardupilot import RoverMode
+from seadrone.firmware_bridge.mavlink.codec import SigningKeyError, load_signing_key
+from seadrone.firmware_bridge.mavlink.codec import mavlink2 as m
+from seadrone.firmware_bridge.mavlink.link import CommandTimeout
+from seadrone.firmware_bridge.sitl.stub import StubSettings
 
 from .conftest import WAIT_S, quiet_world, wait_until
 

@@ -7,17 +7,17 @@ import math
 import numpy as np
 import pytest
 
-from seadrone.firmware_bridge.codec import mavlink2 as m
-from seadrone.firmware_bridge.stub import (
+from seadrone.firmware_bridge.mavlink.ardupilot import RoverMode
+from seadrone.firmware_bridge.mavlink.codec import mavlink2 as m
+from seadrone.firmware_bridge.mavlink.transport import UdpTransport
+from seadrone.firmware_bridge.sitl.stub import (
     DEFAULT_PARAMETERS,
-    RoverMode,
     SitlStub,
     StubObstacle,
     StubWorld,
     cruise_thrust_n,
 )
-from seadrone.firmware_bridge.traffic import Maneuver, TrafficMotion
-from seadrone.firmware_bridge.transport import UdpTransport
+from seadrone.firmware_bridge.sitl.traffic import Maneuver, TrafficMotion
 
 from .conftest import WAIT_S, wait_until
 

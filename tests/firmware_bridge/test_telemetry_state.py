@@ -6,14 +6,9 @@ import math
 
 import pytest
 
-from seadrone.firmware_bridge.codec import mavlink2
-from seadrone.firmware_bridge.telemetry import (
-    GeodeticOrigin,
-    StaleTelemetry,
-    Telemetry,
-    TelemetrySettings,
-    enu_to_geodetic,
-)
+from seadrone.firmware_bridge.mavlink.codec import mavlink2
+from seadrone.firmware_bridge.mavlink.telemetry import StaleTelemetry, Telemetry, TelemetrySettings
+from seadrone.firmware_bridge.vessel.frames import GeodeticOrigin, enu_to_geodetic
 
 ORIGIN = GeodeticOrigin(63.4389, 10.3995, 0.0)
 

@@ -20,11 +20,11 @@ from typing import Any
 
 import pytest
 
-from seadrone.firmware_bridge.codec import Codec
-from seadrone.firmware_bridge.pty_link import PtyPair, open_pty_pair
-from seadrone.firmware_bridge.stub import SitlStub
-from seadrone.firmware_bridge.transport import FdTransport
-from seadrone.runtime.hil import (
+from seadrone.firmware_bridge.mavlink.codec import Codec
+from seadrone.firmware_bridge.mavlink.transport import FdTransport
+from seadrone.firmware_bridge.sitl.pty import PtyPair, open_pty_pair
+from seadrone.firmware_bridge.sitl.stub import SitlStub
+from seadrone.runtime.evaluation.hil import (
     RUNTIME_NICE,
     LineCollector,
     dump_toml,
@@ -34,7 +34,7 @@ from seadrone.runtime.hil import (
     runtime_config_for_scenario,
     world_from_scenario,
 )
-from seadrone.runtime.scenario import load_scenario
+from seadrone.runtime.evaluation.scenario import load_scenario
 from tests.firmware_bridge.conftest import mavutil_v2  # noqa: F401  (a fixture)
 
 #: Bounds for waits on a loaded 2-core machine; not timing claims.

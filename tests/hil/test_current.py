@@ -14,8 +14,8 @@ import math
 import numpy as np
 import pytest
 
-from seadrone.runtime.hil import HilOptions, run_hil
-from seadrone.runtime.scenario import load_scenario
+from seadrone.runtime.evaluation.hil import HilOptions, run_hil
+from seadrone.runtime.evaluation.scenario import load_scenario
 
 pytestmark = pytest.mark.hil
 

@@ -21,12 +21,14 @@ from typing import Any
 
 import pytest
 
-from seadrone.firmware_bridge.actuators import RECOMMENDED_ARDUPILOT_PARAMS
-from seadrone.firmware_bridge.pty_link import open_pty_pair
-from seadrone.firmware_bridge.stub import SitlStub, StubSettings, StubWorld
-from seadrone.firmware_bridge.transport import FdTransport, Transport, UdpTransport
-from seadrone.runtime.config import load_runtime_config
-from seadrone.runtime.doctor import (
+from seadrone.firmware_bridge.mavlink.ardupilot import RECOMMENDED_ARDUPILOT_PARAMS
+from seadrone.firmware_bridge.mavlink.transport import FdTransport, Transport, UdpTransport
+from seadrone.firmware_bridge.sitl.pty import open_pty_pair
+from seadrone.firmware_bridge.sitl.stub import SitlStub, StubSettings, StubWorld
+from seadrone.runtime.control.solver import DEFAULT_FAST_LIBRARY, FAST_LIBRARY_ENV
+from seadrone.runtime.evaluation.hil import dump_toml
+from seadrone.runtime.service.config import load_runtime_config
+from seadrone.runtime.service.doctor import (
     EXIT_BAD_CONFIG,
     EXIT_FAILED,
     EXIT_OK,
@@ -37,8 +39,6 @@ from seadrone.runtime.doctor import (
     check_solver,
     judge_override_time,
 )
-from seadrone.runtime.hil import dump_toml
-from seadrone.runtime.solver import DEFAULT_FAST_LIBRARY, FAST_LIBRARY_ENV
 
 pytestmark = pytest.mark.hil
 

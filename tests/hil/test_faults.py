@@ -11,7 +11,7 @@ import time
 
 import pytest
 
-from seadrone.firmware_bridge.stub import RoverMode
+from seadrone.firmware_bridge.mavlink.ardupilot import RoverMode
 
 from .conftest import WAIT_S, wait_until
 

@@ -28,11 +28,12 @@ from typing import Any
 
 import pytest
 
-from seadrone.firmware_bridge.codec import mavlink2
-from seadrone.firmware_bridge.stub import SitlStub
-from seadrone.firmware_bridge.transport import UdpTransport
-from seadrone.runtime.hil import world_from_scenario
-from seadrone.runtime.scenario import load_scenario, yaw_rad_to_course_deg
+from seadrone.firmware_bridge.mavlink.codec import mavlink2
+from seadrone.firmware_bridge.mavlink.transport import UdpTransport
+from seadrone.firmware_bridge.sitl.stub import SitlStub
+from seadrone.firmware_bridge.vessel.frames import yaw_rad_to_course_deg
+from seadrone.runtime.evaluation.hil import world_from_scenario
+from seadrone.runtime.evaluation.scenario import load_scenario
 
 pytestmark = pytest.mark.hil
 

@@ -24,14 +24,15 @@ from typing import Any
 import numpy as np
 import pytest
 
-from seadrone.firmware_bridge.codec import mavlink2
-from seadrone.firmware_bridge.mission import MissionItem
-from seadrone.firmware_bridge.pty_link import open_pty_pair
-from seadrone.firmware_bridge.stub import FanoutTransport, SitlStub
-from seadrone.firmware_bridge.telemetry import enu_to_geodetic
-from seadrone.firmware_bridge.transport import FdTransport, UdpTransport
-from seadrone.runtime.baseline import path_following_metrics
-from seadrone.runtime.hil import (
+from seadrone.firmware_bridge.mavlink.codec import mavlink2
+from seadrone.firmware_bridge.mavlink.mission import MissionItem
+from seadrone.firmware_bridge.mavlink.transport import FdTransport, UdpTransport
+from seadrone.firmware_bridge.sitl.pty import open_pty_pair
+from seadrone.firmware_bridge.sitl.stub import FanoutTransport, SitlStub
+from seadrone.firmware_bridge.vessel.frames import enu_to_geodetic
+from seadrone.runtime.control.route import Pose, Waypoint
+from seadrone.runtime.evaluation.baseline import path_following_metrics
+from seadrone.runtime.evaluation.hil import (
     DEFAULT_ORIGIN,
     RUNTIME_NICE,
     LineCollector,
@@ -42,8 +43,8 @@ from seadrone.runtime.hil import (
     runtime_config_for_scenario,
     world_from_scenario,
 )
-from seadrone.runtime.metrics import History
-from seadrone.runtime.scenario import Pose, Scenario, Waypoint, load_scenario
+from seadrone.runtime.evaluation.results import History
+from seadrone.runtime.evaluation.scenario import Scenario, load_scenario
 
 from .conftest import WAIT_S, wait_until
 
@@ -98,7 +99,7 @@ SURVEY_TIMEOUT_S = 120.0
 #: HIL adds: GPS and compass noise, the position filter, a real-time loop over a serial line.
 HIL_STRAIGHT_MEAN_M = 0.3 + 0.2
 HIL_MAX_M = 1.5 + 0.2
-RECORD_PERIOD_S = 0.1  # as runtime/hil.py records the truth
+RECORD_PERIOD_S = 0.1  # as runtime/evaluation/hil.py records the truth
 
 
 @dataclass

@@ -10,8 +10,9 @@ from pathlib import Path
 
 import pytest
 
-from seadrone.firmware_bridge.link import Link, LinkSettings
-from seadrone.firmware_bridge.telemetry import GeodeticOrigin, Telemetry, TelemetrySettings
+from seadrone.firmware_bridge.mavlink.link import Link, LinkSettings
+from seadrone.firmware_bridge.mavlink.telemetry import Telemetry, TelemetrySettings
+from seadrone.firmware_bridge.vessel.frames import GeodeticOrigin
 
 from .conftest import WAIT_S, wait_until
 

@@ -13,15 +13,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from seadrone.runtime.baseline import (
+from seadrone.runtime.control.estimator import NavMeasurement
+from seadrone.runtime.evaluation.baseline import (
     BaselineConfig,
     LosBaseline,
     path_following_metrics,
     route_guidance,
     simulate_baseline,
 )
-from seadrone.runtime.estimator import NavMeasurement
-from seadrone.runtime.scenario import load_scenario
+from seadrone.runtime.evaluation.scenario import load_scenario
 
 PATHS = Path(__file__).resolve().parents[2] / "scenarios" / "paths"
 EXPECTED = [
@@ -133,9 +133,9 @@ def test_baseline_flies_the_whole_figure_of_eight():
 def test_metrics_replay_gives_the_cross_track_the_loop_recorded():
     """path_following_metrics re-derives cross-track with RouteGuidance from the states
     alone, so it scores an MPC History exactly as it scores the baseline's."""
-    from seadrone.firmware_bridge.plant import Plant
-    from seadrone.runtime.baseline import measure
-    from seadrone.runtime.metrics import History
+    from seadrone.firmware_bridge.vessel.plant import Plant
+    from seadrone.runtime.evaluation.baseline import measure
+    from seadrone.runtime.evaluation.results import History
 
     sc = load_scenario(PATHS / "sharp_turn_current.toml")
     cfg = BaselineConfig()

@@ -8,13 +8,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from seadrone.firmware_bridge.settings import SettingsError
-from seadrone.runtime.colreg import ColregConfig, ColregPlanner
-from seadrone.runtime.controller import Vessel
-from seadrone.runtime.guidance import GuidanceConfig, RouteGuidance
-from seadrone.runtime.planner import STARBOARD
-from seadrone.runtime.scenario import load_scenario
-from seadrone.runtime.solver import Obstacle
+from seadrone.firmware_bridge.vessel.settings import SettingsError
+from seadrone.runtime.control.colreg import ColregConfig, ColregPlanner
+from seadrone.runtime.control.controller import Vessel
+from seadrone.runtime.control.deflection import STARBOARD
+from seadrone.runtime.control.guidance import GuidanceConfig, RouteGuidance
+from seadrone.runtime.control.solver import Obstacle
+from seadrone.runtime.evaluation.scenario import load_scenario
 
 OWN_RADIUS_M = 2.5
 MIN_SEPARATION_M = 5.0

@@ -11,8 +11,8 @@ from pathlib import Path
 
 import pytest
 
-import seadrone.runtime.simulate as simulate_module
-from seadrone.runtime.scenario import load_scenario
+import seadrone.runtime.evaluation.simulate as simulate_module
+from seadrone.runtime.evaluation.scenario import load_scenario
 
 COLREG = Path(__file__).resolve().parents[2] / "scenarios" / "colreg"
 FILES = sorted(COLREG.glob("*.toml"))

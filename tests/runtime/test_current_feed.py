@@ -1,4 +1,4 @@
-"""The loop's current feed (`[current]`, runtime/loop.py CurrentFeed): the configured prior
+"""The loop's current feed (`[current]`, runtime/service/loop.py CurrentFeed): the configured prior
 until the estimator is valid, then the estimate; each position fix folded in once."""
 
 from __future__ import annotations
@@ -8,11 +8,11 @@ import math
 import numpy as np
 import pytest
 
-from seadrone.firmware_bridge.settings import SettingsError
-from seadrone.firmware_bridge.telemetry import VesselState
-from seadrone.firmware_bridge.vessel import load_profile
-from seadrone.runtime.config import CurrentConfig, parse_runtime_config
-from seadrone.runtime.loop import CurrentFeed
+from seadrone.firmware_bridge.mavlink.telemetry import VesselState
+from seadrone.firmware_bridge.vessel.profile import load_profile
+from seadrone.firmware_bridge.vessel.settings import SettingsError
+from seadrone.runtime.service.config import CurrentConfig, parse_runtime_config
+from seadrone.runtime.service.loop import CurrentFeed
 
 BASE = {
     "link": {"endpoint": "/dev/null"},

@@ -16,8 +16,8 @@ import math
 import numpy as np
 import pytest
 
-from seadrone.firmware_bridge.plant import Plant, vessel_derivatives
-from seadrone.runtime.estimator import CurrentEstimator, EstimatorConfig, NavMeasurement
+from seadrone.firmware_bridge.vessel.plant import Plant, vessel_derivatives
+from seadrone.runtime.control.estimator import CurrentEstimator, EstimatorConfig, NavMeasurement
 
 PERIOD_S = 0.1
 CROSS_CURRENT_ENU_M_S = (0.0, 0.3)  # the boat starts heading east: the water flows north

@@ -9,8 +9,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from seadrone.runtime.solver import MpcSolver
-from seadrone.runtime.solver_types import WarmStart
+from seadrone.runtime.control.solver import MpcSolver
+from seadrone.runtime.control.solver_types import WarmStart
 from tests.design.test_generated_vs_interpreted import reference_problem
 
 REPO = Path(__file__).resolve().parents[2]
@@ -113,8 +113,8 @@ def test_the_rti_qp_with_only_the_slots_in_use_is_the_full_qp(ipopt, rti):
     "name", ["no_obstacle_1", "stationary_obstacle_180kg", "moving_obstacle_crossing", "head_on"]
 )
 def test_fast_backends_reach_the_same_outcome_as_ipopt(name, backend):
-    from seadrone.runtime.scenario import load_scenario
-    from seadrone.runtime.simulate import simulate
+    from seadrone.runtime.evaluation.scenario import load_scenario
+    from seadrone.runtime.evaluation.simulate import simulate
 
     sc = load_scenario(REPO / "scenarios" / "thesis" / f"{name}.toml")
     ref = simulate(sc, backend="ipopt").result

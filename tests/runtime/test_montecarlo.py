@@ -7,7 +7,8 @@ import json
 
 import pytest
 
-from seadrone.runtime.montecarlo import (
+from seadrone.runtime.control.situation import classify_encounter
+from seadrone.runtime.evaluation.montecarlo import (
     ENCOUNTER_TYPES,
     MonteCarloConfig,
     add_parser,
@@ -15,7 +16,6 @@ from seadrone.runtime.montecarlo import (
     draw_encounters,
     encounter_scenario,
 )
-from seadrone.runtime.situation import classify_encounter
 
 
 def test_the_same_seed_draws_the_same_encounters():

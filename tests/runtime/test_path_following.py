@@ -10,12 +10,16 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from seadrone.firmware_bridge.settings import SettingsError
-from seadrone.runtime.baseline import path_following_metrics, route_guidance, simulate_baseline
-from seadrone.runtime.controller import parse_controller_config
-from seadrone.runtime.guidance import GuidanceConfig, RouteGuidance
-from seadrone.runtime.scenario import load_scenario
-from seadrone.runtime.simulate import simulate
+from seadrone.firmware_bridge.vessel.settings import SettingsError
+from seadrone.runtime.control.controller import parse_controller_config
+from seadrone.runtime.control.guidance import GuidanceConfig, RouteGuidance
+from seadrone.runtime.evaluation.baseline import (
+    path_following_metrics,
+    route_guidance,
+    simulate_baseline,
+)
+from seadrone.runtime.evaluation.scenario import load_scenario
+from seadrone.runtime.evaluation.simulate import simulate
 
 PATHS = Path(__file__).resolve().parents[2] / "scenarios" / "paths"
 CFG = GuidanceConfig()
@@ -169,7 +173,7 @@ def test_guidance_keys_are_controller_keys_with_one_definition():
 def test_survey_metrics_score_the_legs_against_the_route_and_report_the_cut():
     """On a straight leg the path is the survey line itself; the fillets' cut shows only in
     max_route_deviation_m. A boat that flies the path exactly scores 0 cross-track."""
-    from seadrone.runtime.metrics import History
+    from seadrone.runtime.evaluation.results import History
 
     sc = load_scenario(PATHS / "lawnmower.toml")
     g = route_guidance(sc, CFG)

@@ -13,11 +13,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from seadrone.firmware_bridge.settings import SettingsError
-from seadrone.runtime.config import load_runtime_config, parse_runtime_config
-from seadrone.runtime.hil import dump_toml, runtime_config_for_scenario
-from seadrone.runtime.scenario import load_scenario, with_vessel
-from seadrone.runtime.state_filter import PositionFilter, PositionFilterConfig
+from seadrone.firmware_bridge.vessel.settings import SettingsError
+from seadrone.runtime.control.state_filter import PositionFilter, PositionFilterConfig
+from seadrone.runtime.evaluation.hil import dump_toml, runtime_config_for_scenario
+from seadrone.runtime.evaluation.scenario import load_scenario, with_vessel
+from seadrone.runtime.service.config import load_runtime_config, parse_runtime_config
 
 REPO = Path(__file__).resolve().parents[2]
 EXAMPLE = REPO / "config" / "example-boat.toml"

@@ -62,7 +62,8 @@ def test_runtime_runs_a_scenario_where_casadi_is_not_installed(pi_venv, tmp_path
     assert r["reached"] and r["position_error_m"] <= 0.1
     # and nothing on the way imported casadi
     code = (
-        "import sys, seadrone.runtime.simulate, seadrone.runtime.solver, seadrone.cli;"
+        "import sys, seadrone.runtime.evaluation.simulate, seadrone.runtime.control.solver,"
+        " seadrone.cli;"
         "print('casadi' in sys.modules)"
     )
     flag = subprocess.run(

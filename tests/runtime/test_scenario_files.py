@@ -9,8 +9,8 @@ from pathlib import Path
 
 import pytest
 
-from seadrone.firmware_bridge.settings import SettingsError
-from seadrone.runtime.scenario import load_scenario
+from seadrone.firmware_bridge.vessel.settings import SettingsError
+from seadrone.runtime.evaluation.scenario import load_scenario
 
 THESIS = Path(__file__).resolve().parents[2] / "scenarios" / "thesis"
 

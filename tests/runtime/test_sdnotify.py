@@ -9,7 +9,7 @@ import sys
 
 import pytest
 
-from seadrone.runtime import sdnotify
+from seadrone.runtime.service import sdnotify
 
 
 @pytest.fixture
@@ -85,7 +85,7 @@ def test_watchdog_interval(monkeypatch):
 
 def test_stdlib_only():
     code = (
-        "import sys; before = set(sys.modules); import seadrone.runtime.sdnotify;"
+        "import sys; before = set(sys.modules); import seadrone.runtime.service.sdnotify;"
         "new = {m.split('.')[0] for m in set(sys.modules) - before};"
         "print(sorted(new & {'numpy', 'cffi', 'casadi', 'pymavlink', 'serial'}))"
     )

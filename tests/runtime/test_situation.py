@@ -8,7 +8,7 @@ from typing import get_args
 import numpy as np
 import pytest
 
-from seadrone.runtime.situation import (
+from seadrone.runtime.control.situation import (
     Assessor,
     AssessorConfig,
     Encounter,
@@ -23,7 +23,7 @@ from seadrone.runtime.situation import (
     side_at_cpa,
     wrap_deg_180,
 )
-from seadrone.runtime.tracks import Track
+from seadrone.runtime.control.tracks import Track
 
 OWN_HEADINGS_DEG = [0.0, 37.0, 90.0, 179.5, 180.0, 180.5, 269.9, 270.0, 270.1, 333.0]
 SWAP = {"crossing_give_way": "crossing_stand_on", "crossing_stand_on": "crossing_give_way"}

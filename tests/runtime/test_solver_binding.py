@@ -8,8 +8,8 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from seadrone.runtime.guidance import GuidanceConfig, RouteGuidance
-from seadrone.runtime.solver import (
+from seadrone.runtime.control.guidance import GuidanceConfig, RouteGuidance
+from seadrone.runtime.control.solver import (
     STATUS_FALLBACK_NEUTRAL,
     STATUS_FALLBACK_SHIFTED,
     STATUS_SOLVED,

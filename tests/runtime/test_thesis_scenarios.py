@@ -6,8 +6,8 @@ from pathlib import Path
 
 import pytest
 
-from seadrone.runtime.scenario import load_scenario, with_vessel
-from seadrone.runtime.simulate import simulate
+from seadrone.runtime.evaluation.scenario import load_scenario, with_vessel
+from seadrone.runtime.evaluation.simulate import simulate
 
 THESIS = Path(__file__).resolve().parents[2] / "scenarios" / "thesis"
 FILES = sorted(THESIS.glob("*.toml"))

@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from seadrone.runtime.situation import Assessor
-from seadrone.runtime.tracks import (
+from seadrone.runtime.control.situation import Assessor
+from seadrone.runtime.control.tracks import (
     AisRecord,
     EnuObservation,
     Tracker,

@@ -1,0 +1,291 @@
+"""MAVLink telemetry (NED, geodetic) -> the controller's local ENU state.
+
+This is the one place where frames are converted (DESIGN.md: "convert at the bridge").
+
+=========================  ==================  ======  ==========================================
+symbol                     code name           unit    meaning
+=========================  ==================  ======  ==========================================
+x, y                       ``x_m, y_m``        m       ENU position about the origin (east, north)
+psi                        ``yaw_rad``         rad     ENU yaw: 0 = east, counter-clockwise
+psi_ned                    ``yaw_ned_rad``     rad     MAVLink ATTITUDE.yaw: 0 = north, clockwise
+u, v                       ``u_m_s, v_m_s``    m/s     body surge (forward), sway (to port, FLU)
+r                          ``r_rad_s``         rad/s   yaw rate, counter-clockwise (= -yawspeed)
+v_N, v_E                   ``velocity_ned``    m/s     ground velocity north, east (GPI vx, vy)
+=========================  ==================  ======  ==========================================
+
+Equations::
+
+    psi = wrap(pi/2 - psi_ned)             (the map is its own inverse)
+    [v_E, v_N] = R(psi) [u, v] + V_c       R(psi) = [[cos, -sin], [sin, cos]]
+    [u, v] = R(psi)^T ([v_E, v_N] - V_c)
+    r = -yawspeed                          (FRD z is down, FLU z is up)
+
+GPS gives the velocity over ground. With no current estimate (``V_c = 0``, the default) the
+``u, v`` here are over ground too; give :class:`TelemetrySettings` a current to get them
+through the water, which is what the vessel model's ``u, v`` mean.
+
+Position comes from GLOBAL_POSITION_INT through pymap3d's geodetic->ENU about the origin (the
+configured one, or the first fix). LOCAL_POSITION_NED is used, when fresh, only for its
+velocity (float m/s instead of cm/s integers): its origin is the autopilot's EKF origin, which
+need not be ours.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from seadrone.firmware_bridge.mavlink.codec import Message, mavlink2
+from seadrone.firmware_bridge.vessel.frames import (
+    GeodeticOrigin,
+    body_velocity_from_ground,
+    course_rad_to_yaw_rad,
+    geodetic_to_enu_m,
+    velocity_ned_to_enu,
+    yaw_ned_to_enu_rad,
+    yaw_rate_enu_from_ned,
+)
+
+# --- the state estimate from messages ---------------------------------------------------
+
+#: What the runtime asks the vehicle for (message id -> Hz). LINK_BUDGET.md is computed from
+#: these; tests check that they fit half of a 57600 baud link.
+DEFAULT_MESSAGE_RATES_HZ: dict[int, float] = {
+    mavlink2.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 10.0,
+    mavlink2.MAVLINK_MSG_ID_ATTITUDE: 10.0,
+    mavlink2.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 5.0,
+    mavlink2.MAVLINK_MSG_ID_SYS_STATUS: 1.0,
+    mavlink2.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW: 2.0,
+}
+
+_GPI = "GLOBAL_POSITION_INT"
+_ATT = "ATTITUDE"
+_LPN = "LOCAL_POSITION_NED"
+
+
+@dataclass(frozen=True)
+class TelemetrySettings:
+    """``origin`` None means "the first fix"; ages are how old a message may be before the
+    state counts as stale; ``current_enu_m_s`` is subtracted from the ground velocity."""
+
+    origin: GeodeticOrigin | None = None
+    max_position_age_s: float = 0.5
+    max_attitude_age_s: float = 0.5
+    max_local_age_s: float = 0.5
+    use_local_velocity: bool = True
+    current_enu_m_s: tuple[float, float] = (0.0, 0.0)
+
+
+@dataclass(frozen=True)
+class VesselState:
+    """The controller's state ``[x, y, yaw, u, v, r]`` (ENU, FLU) and its age.
+
+    ``received_s`` is the arrival time (link clock) of the oldest message it was built from.
+    """
+
+    x_m: float
+    y_m: float
+    yaw_rad: float
+    u_m_s: float
+    v_m_s: float
+    r_rad_s: float
+    received_s: float
+
+    def as_array(self) -> np.ndarray:
+        return np.array([self.x_m, self.y_m, self.yaw_rad, self.u_m_s, self.v_m_s, self.r_rad_s])
+
+
+class StaleTelemetry(RuntimeError):
+    """The state cannot be trusted; ``reasons`` says why (one line each)."""
+
+    def __init__(self, reasons: list[str]) -> None:
+        self.reasons = reasons
+        super().__init__("; ".join(reasons))
+
+
+@dataclass(frozen=True)
+class AisContact:
+    """One AIS_VESSEL report in the local frame. ``course_rad`` is nautical (0 = north,
+    clockwise); ``yaw_rad`` is the same direction in ENU."""
+
+    mmsi: int
+    x_m: float
+    y_m: float
+    course_rad: float
+    speed_m_s: float
+    length_m: float
+    beam_m: float
+    name: str
+    received_s: float
+
+    @property
+    def yaw_rad(self) -> float:
+        return course_rad_to_yaw_rad(self.course_rad)
+
+    @property
+    def radius_m(self) -> float:
+        """Half the larger of length and beam: the obstacle radius the planner uses."""
+        return 0.5 * max(self.length_m, self.beam_m)
+
+
+@dataclass
+class _Seen:
+    msg: Message
+    received_s: float
+
+
+@dataclass
+class Telemetry:
+    """Turns vehicle messages into a :class:`VesselState`, refusing stale or missing data.
+
+    Feed it with ``link.add_listener(telemetry.update)``; ask ``fresh(now_s)`` /
+    ``stale_reasons(now_s)``, then ``state(now_s)`` (raises :class:`StaleTelemetry`).
+    Thread-safe enough for one writer (the link thread) and one reader: every update swaps
+    whole records.
+    """
+
+    settings: TelemetrySettings = field(default_factory=TelemetrySettings)
+    origin: GeodeticOrigin | None = None
+    _seen: dict[str, _Seen] = field(default_factory=dict, init=False, repr=False)
+    _problems: dict[str, str] = field(default_factory=dict, init=False, repr=False)
+    _contacts: dict[int, AisContact] = field(default_factory=dict, init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        if self.origin is None:
+            self.origin = self.settings.origin
+
+    def update(self, msg: Message, received_s: float) -> None:
+        """Take one message (any type; the ones not used are ignored)."""
+        msg_type = msg.get_type()
+        if msg_type == _GPI:
+            problem = _check_global_position(msg)
+            if problem is None and self.origin is None:
+                self.origin = GeodeticOrigin(msg.lat * 1e-7, msg.lon * 1e-7, msg.alt * 1e-3)
+        elif msg_type == _ATT:
+            problem = _check_attitude(msg)
+        elif msg_type == _LPN:
+            problem = _check_finite(msg, ("vx", "vy"))
+        elif msg_type == "AIS_VESSEL":
+            self._update_ais(msg, received_s)
+            return
+        else:
+            return
+        if problem is None:
+            self._seen[msg_type] = _Seen(msg, received_s)
+            self._problems.pop(msg_type, None)
+        else:
+            self._problems[msg_type] = problem
+
+    def stale_reasons(self, now_s: float) -> list[str]:
+        """Why :meth:`state` would refuse now (empty when fresh)."""
+        reasons = []
+        needed = (
+            (_GPI, self.settings.max_position_age_s),
+            (_ATT, self.settings.max_attitude_age_s),
+        )
+        for msg_type, max_age_s in needed:
+            seen = self._seen.get(msg_type)
+            if msg_type in self._problems:
+                reasons.append(f"{msg_type}: {self._problems[msg_type]}")
+            elif seen is None:
+                reasons.append(f"{msg_type}: none received")
+            elif now_s - seen.received_s > max_age_s:
+                reasons.append(
+                    f"{msg_type}: {now_s - seen.received_s:.2f} s old (max {max_age_s:.2f} s)"
+                )
+        if self.origin is None:
+            reasons.append("no origin: no valid position fix yet")
+        return reasons
+
+    def fresh(self, now_s: float) -> bool:
+        return not self.stale_reasons(now_s)
+
+    def state(self, now_s: float) -> VesselState:
+        """The current ENU state; raises :class:`StaleTelemetry` unless every input is fresh."""
+        reasons = self.stale_reasons(now_s)
+        if reasons:
+            raise StaleTelemetry(reasons)
+        assert self.origin is not None
+        gpi, att = self._seen[_GPI], self._seen[_ATT]
+        x_m, y_m, _ = geodetic_to_enu_m(
+            gpi.msg.lat * 1e-7, gpi.msg.lon * 1e-7, gpi.msg.alt * 1e-3, self.origin
+        )
+        yaw_rad = yaw_ned_to_enu_rad(float(att.msg.yaw))
+        oldest_s = min(gpi.received_s, att.received_s)
+        local = self._seen.get(_LPN)
+        if (
+            self.settings.use_local_velocity
+            and local is not None
+            and now_s - local.received_s <= self.settings.max_local_age_s
+        ):
+            velocity_enu = velocity_ned_to_enu(float(local.msg.vx), float(local.msg.vy))
+        else:
+            velocity_enu = velocity_ned_to_enu(gpi.msg.vx * 0.01, gpi.msg.vy * 0.01)
+        u_m_s, v_m_s = body_velocity_from_ground(
+            velocity_enu, yaw_rad, np.asarray(self.settings.current_enu_m_s)
+        )
+        return VesselState(
+            x_m,
+            y_m,
+            yaw_rad,
+            u_m_s,
+            v_m_s,
+            yaw_rate_enu_from_ned(float(att.msg.yawspeed)),
+            oldest_s,
+        )
+
+    def age_s(self, msg_type: str, now_s: float) -> float:
+        """Seconds since the last good message of a type (inf if never)."""
+        seen = self._seen.get(msg_type)
+        return math.inf if seen is None else now_s - seen.received_s
+
+    def traffic(self, now_s: float, max_age_s: float = 10.0) -> list[AisContact]:
+        """AIS contacts heard within ``max_age_s``, by MMSI."""
+        return [c for _, c in sorted(self._contacts.items()) if now_s - c.received_s <= max_age_s]
+
+    def _update_ais(self, msg: Message, received_s: float) -> None:
+        if self.origin is None:
+            return  # cannot place it yet; the next report will do
+        flags = int(msg.flags)
+        lat, lon = msg.lat * 1e-7, msg.lon * 1e-7
+        if not (-90.0 <= lat <= 90.0 and -180.0 <= lon <= 180.0):
+            return
+        x_m, y_m, _ = geodetic_to_enu_m(lat, lon, self.origin.altitude_m, self.origin)
+        cog_ok = bool(flags & mavlink2.AIS_FLAGS_VALID_COG) and msg.COG < 36000
+        speed_ok = bool(flags & mavlink2.AIS_FLAGS_VALID_VELOCITY)
+        dims_ok = bool(flags & mavlink2.AIS_FLAGS_VALID_DIMENSIONS)
+        name = msg.name if isinstance(msg.name, str) else ""
+        self._contacts[int(msg.MMSI)] = AisContact(
+            mmsi=int(msg.MMSI),
+            x_m=x_m,
+            y_m=y_m,
+            course_rad=math.radians(msg.COG * 0.01) if cog_ok else 0.0,
+            # Unknown course or speed: report it as stationary rather than invent motion.
+            speed_m_s=msg.velocity * 0.01 if (speed_ok and cog_ok) else 0.0,
+            length_m=float(msg.dimension_bow + msg.dimension_stern) if dims_ok else 0.0,
+            beam_m=float(msg.dimension_port + msg.dimension_starboard) if dims_ok else 0.0,
+            name=name.strip(),
+            received_s=received_s,
+        )
+
+
+def _check_finite(msg: Message, names: tuple[str, ...]) -> str | None:
+    for name in names:
+        if not math.isfinite(float(getattr(msg, name))):
+            return f"non-finite {name}"
+    return None
+
+
+def _check_global_position(msg: Message) -> str | None:
+    # ArduPilot sends lat = lon = 0 until it has a position estimate.
+    if msg.lat == 0 and msg.lon == 0:
+        return "no position fix (lat = lon = 0)"
+    if not (-900_000_000 <= msg.lat <= 900_000_000 and -1_800_000_000 <= msg.lon <= 1_800_000_000):
+        return f"position out of range (lat {msg.lat}, lon {msg.lon} degE7)"
+    return None
+
+
+def _check_attitude(msg: Message) -> str | None:
+    return _check_finite(msg, ("yaw", "yawspeed"))

@@ -1,0 +1,1328 @@
+"""The SITL stub: ArduPilot Rover (boat, skid steering) over MAVLink, with a simulated boat.
+
+What a ground station or the runtime sees is the control-unit contract of DESIGN.md:
+
+- HEARTBEAT at 1 Hz: ``MAV_TYPE_SURFACE_BOAT``, ``MAV_AUTOPILOT_ARDUPILOTMEGA``, Rover custom
+  mode numbers (:class:`RoverMode`), ``base_mode`` with CUSTOM_MODE_ENABLED (+ SAFETY_ARMED);
+- COMMAND_LONG (and COMMAND_INT) always answered with COMMAND_ACK: arm/disarm, DO_SET_MODE,
+  SET/GET_MESSAGE_INTERVAL, REQUEST_MESSAGE (AUTOPILOT_VERSION and every streamed message);
+  anything else is MAV_RESULT_UNSUPPORTED. SET_MODE is acknowledged as ArduPilot does
+  (COMMAND_ACK with ``command`` = 11);
+- the parameter protocol over a small set (:data:`DEFAULT_PARAMETERS`);
+- RC_CHANNELS_OVERRIDE as ArduPilot takes it: only from SYSID_MYGCS and addressed to us;
+  channels 1-8: 65535 ignore, 0 release; channels 9-18: 0/65535 ignore, 65534 release;
+  an override expires after RC_OVERRIDE_TIME s (0 disables overrides, -1 never expires);
+  expiry means neutral thrust and, with FS_GCS_ENABLE, a switch to HOLD (as does the loss
+  of the GCS heartbeat for FS_GCS_TIMEOUT s);
+- the thrusters move only when armed and in MANUAL (two paddles: RC1 port, RC3 starboard);
+  every other mode gives neutral (this stub does not navigate);
+- SERVO_OUTPUT_RAW (servo1 port, servo3 starboard), SYS_STATUS, GLOBAL_POSITION_INT,
+  ATTITUDE, LOCAL_POSITION_NED at their message intervals, AIS_VESSEL for each obstacle
+  (its course and speed at the time, after a scripted :class:`Maneuver` the new ones);
+- with a signing key, unsigned frames are refused (except RADIO_STATUS, as ArduPilot);
+- the mission protocol (mission type 0 only; fence and rally answer an empty count): an
+  upload (MISSION_COUNT -> MISSION_REQUEST_INT per item, re-requested after 1 s of silence,
+  given up after 5 -> MISSION_ACK ACCEPTED) replaces the stored mission, downloads
+  (MISSION_REQUEST_LIST, MISSION_REQUEST_INT / MISSION_REQUEST -> MISSION_ITEM_INT) answer
+  from it, MISSION_CLEAR_ALL empties it. :attr:`SitlStub.mission_version` counts the
+  changes. The stored items are kept as sent (ArduPilot would overwrite item 0 with home).
+  MISSION_CURRENT / MISSION_ITEM_REACHED from the companion (which reports progress because
+  it steers in MANUAL) are recorded in :attr:`SitlStub.mission_reports` and re-sent as the
+  vehicle's own, so a ground station on another transport (:class:`FanoutTransport`) sees
+  them.
+
+Behind it is the truth the controller does not know exactly: :class:`~.plant.Plant` (quadratic
+drag, thrust lag, RK4), fed with ``profile.curve.thrust_n(command from PWM)``, a water current,
+and seeded GPS/compass/gyro noise, and the AIS traffic (:class:`StubObstacle`, moving by
+:class:`~.traffic.TrafficMotion`). Physics runs on a fixed step; :meth:`SitlStub.run_for`,
+:meth:`start` and :meth:`stop` pace it in real time; :meth:`SitlStub.hold` freezes the
+world (plant and traffic) while MAVLink goes on.
+
+Run it as a process::
+
+    python -m seadrone.firmware_bridge.sitl.stub --udp 127.0.0.1:14551
+    python -m seadrone.firmware_bridge.sitl.stub --pty /tmp/ttySTUB      # prints the slave path
+    python -m seadrone.firmware_bridge.sitl.stub --serial /dev/pts/7 --baud 57600
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import logging
+import math
+import signal
+import sys
+import threading
+import time
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from types import FrameType
+
+import numpy as np
+
+from seadrone.firmware_bridge.mavlink.ardupilot import RoverMode
+from seadrone.firmware_bridge.mavlink.codec import Codec, Message, load_signing_key, mavlink2
+from seadrone.firmware_bridge.mavlink.mission import MISSION_TYPE_MISSION, MissionItem
+from seadrone.firmware_bridge.mavlink.transport import (
+    FdTransport,
+    SerialTransport,
+    Transport,
+    TransportLost,
+    UdpTransport,
+)
+from seadrone.firmware_bridge.sitl.pty import PtyPair, open_pty_pair
+from seadrone.firmware_bridge.sitl.traffic import Maneuver, TrafficMotion
+from seadrone.firmware_bridge.vessel.frames import (
+    GeodeticOrigin,
+    course_rad_to_yaw_rad,
+    enu_to_geodetic,
+    ground_velocity_from_body,
+    yaw_enu_to_ned_rad,
+    yaw_rad_to_course_rad,
+)
+from seadrone.firmware_bridge.vessel.plant import Plant, vessel_derivatives
+from seadrone.firmware_bridge.vessel.profile import VesselProfile, load_profile
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class ParamSpec:
+    """A parameter's default, wire type and allowed range."""
+
+    default: float
+    param_type: int
+    minimum: float
+    maximum: float
+
+
+_I8, _I16, _F32 = (
+    mavlink2.MAV_PARAM_TYPE_INT8,
+    mavlink2.MAV_PARAM_TYPE_INT16,
+    mavlink2.MAV_PARAM_TYPE_REAL32,
+)
+
+#: The stub's parameters (ArduPilot names and meanings). RC_OVERRIDE_TIME: seconds, 0 = no
+#: overrides, -1 = never expire. SYSID_THISMAV takes effect at the next start, as in ArduPilot.
+DEFAULT_PARAMETERS: Mapping[str, ParamSpec] = {
+    "SYSID_THISMAV": ParamSpec(1, _I16, 1, 255),
+    "SYSID_MYGCS": ParamSpec(255, _I16, 1, 255),
+    "RC_OVERRIDE_TIME": ParamSpec(3.0, _F32, -1.0, 120.0),
+    "FS_GCS_ENABLE": ParamSpec(0, _I8, 0, 2),
+    "FS_GCS_TIMEOUT": ParamSpec(5.0, _F32, 2.0, 120.0),
+    "PILOT_STEER_TYPE": ParamSpec(1, _I8, 0, 3),
+    "FRAME_CLASS": ParamSpec(2, _I8, 0, 3),
+    "SERVO1_FUNCTION": ParamSpec(73, _I16, -1, 200),
+    "SERVO3_FUNCTION": ParamSpec(74, _I16, -1, 200),
+    "RC1_DZ": ParamSpec(30, _I16, 0, 200),
+    "RC3_DZ": ParamSpec(30, _I16, 0, 200),
+}
+
+_MSG = mavlink2
+#: Message intervals before anyone asks (Hz). 0 = off.
+DEFAULT_STUB_RATES_HZ: Mapping[int, float] = {
+    _MSG.MAVLINK_MSG_ID_HEARTBEAT: 1.0,
+    _MSG.MAVLINK_MSG_ID_SYS_STATUS: 1.0,
+    _MSG.MAVLINK_MSG_ID_ATTITUDE: 10.0,
+    _MSG.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 5.0,
+    _MSG.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 5.0,
+    _MSG.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW: 2.0,
+    _MSG.MAVLINK_MSG_ID_AIS_VESSEL: 1.0,
+}
+
+# REQUEST_DATA_STREAM (MAVProxy sends it on connect): stream group -> messages.
+_DATA_STREAMS: Mapping[int, tuple[int, ...]] = {
+    _MSG.MAV_DATA_STREAM_EXTENDED_STATUS: (_MSG.MAVLINK_MSG_ID_SYS_STATUS,),
+    _MSG.MAV_DATA_STREAM_RC_CHANNELS: (_MSG.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW,),
+    _MSG.MAV_DATA_STREAM_POSITION: (
+        _MSG.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,
+        _MSG.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
+    ),
+    _MSG.MAV_DATA_STREAM_EXTRA1: (_MSG.MAVLINK_MSG_ID_ATTITUDE,),
+}
+
+_FORCE_ARM_MAGIC = 21196
+_FIRMWARE_VERSION = (4 << 24) | (5 << 16) | (7 << 8) | _MSG.FIRMWARE_VERSION_TYPE_OFFICIAL
+
+
+@dataclass(frozen=True)
+class StubObstacle:
+    """A vessel of the stub's AIS traffic. ``course_rad`` is nautical (0 = north, clockwise)
+    and is the initial course; with a ``maneuver`` (ENU, as in scenario files) the velocity
+    changes at ``maneuver.at_s`` and AIS reports the new course and speed from then on."""
+
+    x_m: float
+    y_m: float
+    radius_m: float
+    speed_m_s: float = 0.0
+    course_rad: float = 0.0
+    mmsi: int = 0  # 0: assigned from the obstacle's index
+    name: str = ""
+    maneuver: Maneuver | None = None
+
+    @property
+    def motion(self) -> TrafficMotion:
+        return TrafficMotion(
+            self.x_m,
+            self.y_m,
+            self.speed_m_s,
+            course_rad_to_yaw_rad(self.course_rad),
+            self.maneuver,
+        )
+
+    def position_at(self, time_s: float) -> tuple[float, float]:
+        """ENU position after ``time_s``."""
+        return self.motion.position_at(time_s)
+
+    def course_speed_at(self, time_s: float) -> tuple[float, float]:
+        """Nautical course over ground (rad, [0, 2π)) and speed (m/s) at ``time_s``: what
+        AIS reports."""
+        if self.maneuver is None or time_s < self.maneuver.at_s:
+            return self.course_rad % (2.0 * math.pi), self.speed_m_s
+        speed, yaw = self.motion.speed_yaw_at(time_s)
+        return yaw_rad_to_course_rad(yaw), speed
+
+
+def _default_profile() -> VesselProfile:
+    return load_profile("wamv")
+
+
+def cruise_thrust_n(
+    profile: VesselProfile, state: Sequence[float], current_enu_m_s: Sequence[float]
+) -> tuple[float, float]:
+    """Equal port and starboard thrust (N) that hold ``state``'s surge speed (no surge
+    acceleration), within the thrust limits: what a boat under way is already delivering."""
+    x = np.asarray(state, dtype=float)
+    c = np.asarray(current_enu_m_s, dtype=float)
+    # Surge acceleration is linear in the total thrust: two evaluations give the zero.
+    a0 = vessel_derivatives(x, np.zeros(2), profile, c)[3]
+    a1 = vessel_derivatives(x, np.ones(2), profile, c)[3]
+    lo, hi = profile.thrust_limits_n
+    each = float(np.clip(-a0 / (a1 - a0), lo, hi)) + 0.0  # + 0.0: no -0.0 at rest
+    return each, each
+
+
+@dataclass
+class StubWorld:
+    """Everything the stub simulates. Start state is ``[x, y, yaw, u, v, r]`` (ENU, FLU);
+    ``start_thrust_n`` the thrusters' delivered thrust at the start ([port, starboard], N: the
+    state of their lag), e.g. :func:`cruise_thrust_n` for a boat that starts under way."""
+
+    profile: VesselProfile = field(default_factory=_default_profile)
+    start_state: Sequence[float] = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    start_thrust_n: Sequence[float] = (0.0, 0.0)
+    origin: GeodeticOrigin = field(default_factory=lambda: GeodeticOrigin(63.4389, 10.3995))
+    obstacles: list[StubObstacle] = field(default_factory=list)
+    current_enu_m_s: tuple[float, float] = (0.0, 0.0)
+    gps_position_std_m: float = 0.2
+    gps_velocity_std_m_s: float = 0.03
+    compass_std_rad: float = 0.005
+    gyro_std_rad_s: float = 0.002
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if len(self.start_state) != 6 or not all(math.isfinite(x) for x in self.start_state):
+            raise ValueError("start_state must be six finite numbers [x, y, yaw, u, v, r]")
+        if len(self.start_thrust_n) != 2 or not all(math.isfinite(f) for f in self.start_thrust_n):
+            raise ValueError("start_thrust_n must be two finite numbers [port, starboard]")
+        for name in (
+            "gps_position_std_m",
+            "gps_velocity_std_m_s",
+            "compass_std_rad",
+            "gyro_std_rad_s",
+        ):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0.0):
+                raise ValueError(f"{name} must be >= 0, got {value!r}")
+
+
+@dataclass(frozen=True)
+class StubSettings:
+    """The stub's MAVLink identity and loop. ``params`` overrides defaults by name."""
+
+    system_id: int = 1
+    component_id: int = mavlink2.MAV_COMP_ID_AUTOPILOT1
+    physics_step_s: float = 0.02
+    initial_mode: RoverMode = RoverMode.MANUAL
+    signing_key: bytes | None = None
+    message_rates_hz: Mapping[int, float] = field(
+        default_factory=lambda: dict(DEFAULT_STUB_RATES_HZ)
+    )
+    params: Mapping[str, float] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if not 0.001 <= self.physics_step_s <= 0.1:
+            raise ValueError(f"physics_step_s must be in [0.001, 0.1], got {self.physics_step_s}")
+        unknown = sorted(set(self.params) - set(DEFAULT_PARAMETERS))
+        if unknown:
+            raise ValueError(f"unknown stub parameter {unknown[0]!r}")
+
+
+@dataclass
+class StubCounters:
+    """What the stub refused or noticed (tests read these)."""
+
+    frames_received: int = 0
+    bad_frames: int = 0
+    unsigned_rejected: int = 0
+    commands: int = 0
+    commands_unsupported: int = 0
+    overrides_accepted: int = 0
+    overrides_wrong_sysid: int = 0
+    overrides_wrong_target: int = 0
+    overrides_disabled: int = 0
+    override_timeouts: int = 0
+    gcs_failsafes: int = 0
+    frames_sent: int = 0
+    writes_dropped: int = 0
+
+
+@dataclass(frozen=True)
+class MissionReport:
+    """A MISSION_CURRENT / MISSION_ITEM_REACHED the stub received (stub time)."""
+
+    kind: str  # "current" or "reached"
+    seq: int
+    time_s: float
+    source_system: int
+    mission_version: int
+
+
+@dataclass
+class _MissionUpload:
+    count: int
+    requester: tuple[int, int]
+    items: list[MissionItem] = field(default_factory=list)
+    requested_s: float = 0.0
+    rerequests: int = 0
+
+
+#: Stub seconds without the next item before it is requested again, and how often.
+MISSION_REREQUEST_S = 1.0
+MISSION_REREQUESTS = 5
+
+
+class FanoutTransport:
+    """Several transports as one: reads whatever arrives on any, writes to all of them.
+
+    Lets a ground station (e.g. pymavlink on UDP) talk to the stub while the runtime owns
+    the serial line, like a telemetry radio next to the companion's UART. The first
+    transport is the primary (its read waits, the others are polled).
+    """
+
+    def __init__(self, transports: Sequence[Transport]) -> None:
+        if not transports:
+            raise ValueError("FanoutTransport needs at least one transport")
+        self.transports = list(transports)
+
+    @property
+    def description(self) -> str:
+        return "+".join(t.description for t in self.transports)
+
+    @property
+    def is_open(self) -> bool:
+        return any(t.is_open for t in self.transports)
+
+    def open(self) -> None:
+        for t in self.transports:
+            if not t.is_open:
+                with contextlib.suppress(OSError):
+                    t.open()
+
+    def close(self) -> None:
+        for t in self.transports:
+            t.close()
+
+    def read(self, timeout_s: float) -> bytes:
+        chunks = []
+        for t in self.transports[1:]:
+            if t.is_open:
+                with contextlib.suppress(TransportLost, OSError):
+                    chunks.append(t.read(0.0))
+        primary = self.transports[0]
+        if primary.is_open:
+            chunks.append(primary.read(0.0 if any(chunks) else timeout_s))
+        else:
+            time.sleep(min(timeout_s, 0.02))
+        return b"".join(chunks)
+
+    def write(self, data: bytes) -> bool:
+        ok = False
+        for t in self.transports:
+            if t.is_open:
+                with contextlib.suppress(TransportLost, OSError):
+                    ok = t.write(data) or ok
+        return ok
+
+
+@dataclass
+class _Override:
+    pwm_us: int = 0  # 0: no override on this channel
+    set_s: float = -math.inf
+
+
+class SitlStub:
+    """The simulated control unit. Serve it over any :mod:`.transport` transport.
+
+    ``tick()`` runs one physics step and answers whatever has arrived (no waiting);
+    ``run_for(s)`` runs ``s`` seconds in real time in the calling thread; ``start()`` /
+    ``stop()`` do the same in a background thread. Properties are safe to read meanwhile.
+    """
+
+    def __init__(
+        self, world: StubWorld, transport: Transport, settings: StubSettings | None = None
+    ) -> None:
+        self.world = world
+        self.transport = transport
+        self.settings = settings or StubSettings()
+        s = self.settings
+        self._params: dict[str, float] = {
+            n: float(p.default) for n, p in DEFAULT_PARAMETERS.items()
+        }
+        self._params["SYSID_THISMAV"] = float(s.system_id)
+        self._params.update({k: float(v) for k, v in s.params.items()})
+        self.system_id = int(self._params["SYSID_THISMAV"])
+        self.codec = Codec(
+            self.system_id,
+            s.component_id,
+            s.signing_key,
+            allow_unsigned=frozenset({mavlink2.MAVLINK_MSG_ID_RADIO_STATUS}),
+        )
+        self.plant = Plant(
+            world.profile,
+            np.asarray(world.start_state, dtype=float),
+            np.asarray(world.current_enu_m_s, dtype=float),
+            thrust_n=np.asarray(world.start_thrust_n, dtype=float),
+        )
+        self._rng = np.random.default_rng(world.seed)
+        self._lock = threading.RLock()
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self.counters = StubCounters()
+        self._time_s = 0.0
+        # The world's clock (plant and traffic) stops while held; MAVLink runs on _time_s.
+        self._world_time_s = 0.0
+        self._held = False
+        self._armed = False
+        self._mode = s.initial_mode
+        self._overrides = [_Override() for _ in range(18)]
+        self._override_was_active = False
+        self._command = np.zeros(2)  # normalised [port, starboard]
+        self._servo_us = np.full(2, world.profile.pwm.neutral_us, dtype=int)
+        self._intervals_s: dict[int, float] = {}
+        self._next_due_s: dict[int, float] = {}
+        for msg_id, rate_hz in s.message_rates_hz.items():
+            self._set_interval(msg_id, 1.0 / rate_hz if rate_hz > 0.0 else 0.0)
+        self._gcs_heartbeat_s: float | None = None
+        self._gcs_failsafe = False
+        self._next_open_wall_s = 0.0
+        self._next_tick_wall_s: float | None = None
+        self._mission: list[MissionItem] = []
+        self._mission_version = 0
+        self._upload: _MissionUpload | None = None
+        self._mission_reports: list[MissionReport] = []
+
+    # --- read-only views ---------------------------------------------------------------
+
+    @property
+    def armed(self) -> bool:
+        with self._lock:
+            return self._armed
+
+    @property
+    def mode(self) -> RoverMode:
+        with self._lock:
+            return self._mode
+
+    @property
+    def time_s(self) -> float:
+        with self._lock:
+            return self._time_s
+
+    @property
+    def world_time_s(self) -> float:
+        """Time of the simulated world (plant and traffic): :attr:`time_s` less the time the
+        world was held (:meth:`hold`)."""
+        with self._lock:
+            return self._world_time_s
+
+    @property
+    def held(self) -> bool:
+        with self._lock:
+            return self._held
+
+    @property
+    def truth_state(self) -> np.ndarray:
+        """The plant's true ``[x, y, yaw, u, v, r]`` (through the water)."""
+        with self._lock:
+            return self.plant.state.copy()
+
+    @property
+    def thrust_n(self) -> np.ndarray:
+        """The thrust the lagged thrusters deliver now, [port, starboard]."""
+        with self._lock:
+            return self.plant.thrust_n.copy()
+
+    @property
+    def servo_pwm_us(self) -> tuple[int, int]:
+        """SERVO1 (port) and SERVO3 (starboard) outputs in microseconds."""
+        with self._lock:
+            return int(self._servo_us[0]), int(self._servo_us[1])
+
+    @property
+    def running(self) -> bool:
+        """The background thread (``start()``) is alive."""
+        return self._thread is not None and self._thread.is_alive()
+
+    def param(self, name: str) -> float:
+        with self._lock:
+            return self._params[name]
+
+    @property
+    def mission(self) -> list[MissionItem]:
+        """The stored mission (a copy)."""
+        with self._lock:
+            return list(self._mission)
+
+    @property
+    def mission_version(self) -> int:
+        """Incremented by every completed upload and every clear."""
+        with self._lock:
+            return self._mission_version
+
+    @property
+    def mission_reports(self) -> list[MissionReport]:
+        with self._lock:
+            return list(self._mission_reports)
+
+    def mission_reached(self, since_version: int = 0) -> list[int]:
+        """Sequence numbers of MISSION_ITEM_REACHED received, in order."""
+        return [
+            r.seq
+            for r in self.mission_reports
+            if r.kind == "reached" and r.mission_version >= since_version
+        ]
+
+    def obstacle_positions(self) -> list[tuple[float, float]]:
+        with self._lock:
+            return [o.position_at(self._world_time_s) for o in self.world.obstacles]
+
+    # --- running -----------------------------------------------------------------------
+
+    def tick(self) -> None:
+        """One fixed physics step: read what is there, step, publish what is due."""
+        self._serve_input(0.0)
+        with self._lock:
+            self._step()
+
+    def run_for(self, seconds: float) -> None:
+        """Run ``seconds`` of simulated time, paced to the wall clock."""
+        end_s = self.time_s + seconds - 0.5 * self.settings.physics_step_s
+        while not self._stop.is_set() and self.time_s < end_s:
+            self._tick_realtime()
+
+    def start(self) -> SitlStub:
+        if self._thread is None:
+            self._stop.clear()
+            self._thread = threading.Thread(target=self._loop, name="sitl-stub", daemon=True)
+            self._thread.start()
+        return self
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=5.0)
+            self._thread = None
+        self.transport.close()
+
+    def __enter__(self) -> SitlStub:
+        return self.start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+    def hold(self) -> None:
+        """Freeze the world where it is: the plant is not stepped (its state, speed included,
+        stays as it is) and the traffic does not move, while MAVLink is served as ever
+        (heartbeats, telemetry of the frozen state, parameters, arming, overrides).
+
+        For a scenario that starts under way: the boat would otherwise coast and the traffic
+        close in while the companion connects, arms and engages, a hand-over that is no part
+        of the encounter the scenario describes.
+        """
+        with self._lock:
+            self._held = True
+
+    def release(self) -> None:
+        """Let the world run again from where it was held."""
+        with self._lock:
+            self._held = False
+
+    def request_stop(self) -> None:
+        """Ask a running ``run_for`` / thread to end after the current step (signal-safe)."""
+        self._stop.set()
+
+    def _loop(self) -> None:
+        while not self._stop.is_set():
+            self._tick_realtime()
+
+    def _tick_realtime(self) -> None:
+        dt = self.settings.physics_step_s
+        now = time.monotonic()
+        if self._next_tick_wall_s is None or now - self._next_tick_wall_s > 0.25:
+            # First tick, or starved for a quarter second (a loaded machine): resync rather
+            # than run a burst of steps that would flood the link.
+            self._next_tick_wall_s = now
+        deadline = self._next_tick_wall_s + dt
+        while True:
+            remaining = deadline - time.monotonic()
+            self._serve_input(max(0.0, remaining))
+            if remaining <= 0.0 or self._stop.is_set():
+                break
+        with self._lock:
+            self._step()
+        self._next_tick_wall_s = deadline
+
+    def _serve_input(self, timeout_s: float) -> None:
+        if not self.transport.is_open:
+            now = time.monotonic()
+            if now >= self._next_open_wall_s:
+                self._next_open_wall_s = now + 0.5
+                with contextlib.suppress(OSError):
+                    self.transport.open()
+            if not self.transport.is_open:
+                time.sleep(min(timeout_s, 0.05))
+                return
+        try:
+            data = self.transport.read(timeout_s)
+        except TransportLost as e:
+            log.warning("stub transport lost: %s", e)
+            return
+        if data:
+            with self._lock:
+                for msg in self.codec.decode(data):
+                    self._handle(msg)
+
+    # --- output ------------------------------------------------------------------------
+
+    def _send(self, msg: Message) -> None:
+        if not self.transport.is_open:
+            return
+        try:
+            ok = self.transport.write(self.codec.encode(msg))
+        except TransportLost as e:
+            log.warning("stub transport lost: %s", e)
+            return
+        if ok:
+            self.counters.frames_sent += 1
+        else:
+            self.counters.writes_dropped += 1
+
+    def _ack(self, command: int, result: int, requester: Message) -> None:
+        self._send(
+            mavlink2.MAVLink_command_ack_message(
+                command, result, 0, 0, requester.get_srcSystem(), requester.get_srcComponent()
+            )
+        )
+
+    # --- physics and publishing ------------------------------------------------------------
+
+    def _step(self) -> None:
+        dt = self.settings.physics_step_s
+        self._apply_failsafes()
+        command = np.zeros(2)
+        if self._armed and self._mode == RoverMode.MANUAL:
+            for i, (channel, dz_name) in enumerate(((1, "RC1_DZ"), (3, "RC3_DZ"))):
+                pwm = self._active_override(channel)
+                if pwm is not None:
+                    command[i] = self._rc_to_command(pwm, self._params[dz_name])
+        self._command = command
+        profile = self.world.profile
+        self._servo_us = np.array([profile.pwm.pwm_us(c) for c in command], dtype=int)
+        thrust = np.array([profile.curve.thrust_n(c) for c in command])
+        if not self._held:
+            self.plant.step(thrust, dt)
+            self._world_time_s += dt
+        self._time_s += dt
+        self._publish_due()
+        self._mission_upload_watch()
+
+    def _rc_to_command(self, pwm_us: int, dead_zone_us: float) -> float:
+        """RC PWM -> normalised command with ArduPilot's dead zone about trim (neutral)."""
+        pwm = self.world.profile.pwm
+        offset = pwm_us - pwm.neutral_us
+        if abs(offset) <= dead_zone_us:
+            return 0.0
+        span_us = abs((pwm.max_us if offset > 0 else pwm.min_us) - pwm.neutral_us)
+        fraction = (abs(offset) - dead_zone_us) / max(1.0, span_us - dead_zone_us)
+        return math.copysign(min(1.0, fraction), offset)
+
+    def _active_override(self, channel: int) -> int | None:
+        o = self._overrides[channel - 1]
+        timeout_s = self._params["RC_OVERRIDE_TIME"]
+        if o.pwm_us == 0 or timeout_s == 0.0:
+            return None
+        if timeout_s > 0.0 and self._time_s - o.set_s > timeout_s:
+            return None
+        return o.pwm_us
+
+    def _apply_failsafes(self) -> None:
+        active = any(self._active_override(ch) is not None for ch in (1, 3))
+        timed_out = (
+            self._override_was_active
+            and not active
+            and any(self._overrides[ch - 1].pwm_us != 0 for ch in (1, 3))
+        )
+        self._override_was_active = active
+        fs_enabled = self._params["FS_GCS_ENABLE"] != 0
+        if timed_out:
+            self.counters.override_timeouts += 1
+            if fs_enabled and self._armed and self._mode == RoverMode.MANUAL:
+                log.warning("stub: RC override expired -> HOLD")
+                self._mode = RoverMode.HOLD
+        if self._gcs_heartbeat_s is not None:
+            silent = self._time_s - self._gcs_heartbeat_s > self._params["FS_GCS_TIMEOUT"]
+            if silent and not self._gcs_failsafe:
+                self._gcs_failsafe = True
+                self.counters.gcs_failsafes += 1
+                if fs_enabled and self._armed and self._mode != RoverMode.HOLD:
+                    log.warning("stub: GCS heartbeat lost -> HOLD")
+                    self._mode = RoverMode.HOLD
+            elif not silent:
+                self._gcs_failsafe = False
+
+    def _set_interval(self, msg_id: int, interval_s: float) -> None:
+        if interval_s <= 0.0:
+            self._intervals_s.pop(msg_id, None)
+            self._next_due_s.pop(msg_id, None)
+            return
+        self._intervals_s[msg_id] = max(interval_s, self.settings.physics_step_s)
+        self._next_due_s[msg_id] = self._time_s
+
+    def _publish_due(self) -> None:
+        for msg_id, interval_s in list(self._intervals_s.items()):
+            due = self._next_due_s.get(msg_id, self._time_s)
+            if self._time_s + 1e-9 >= due:
+                self._next_due_s[msg_id] = max(due + interval_s, self._time_s)
+                for msg in self._build(msg_id):
+                    self._send(msg)
+
+    def messages_for(self, msg_id: int) -> list[Message]:
+        """The message(s) the stub would send for ``msg_id`` now (empty if it has none)."""
+        with self._lock:
+            return self._build(msg_id)
+
+    def _build(self, msg_id: int) -> list[Message]:
+        """The message(s) for an id, from the current truth plus fresh noise."""
+        builders: dict[int, Callable[[], list[Message]]] = {
+            _MSG.MAVLINK_MSG_ID_HEARTBEAT: lambda: [self._heartbeat()],
+            _MSG.MAVLINK_MSG_ID_SYS_STATUS: lambda: [self._sys_status()],
+            _MSG.MAVLINK_MSG_ID_ATTITUDE: lambda: [self._attitude()],
+            _MSG.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: lambda: [self._global_position()],
+            _MSG.MAVLINK_MSG_ID_LOCAL_POSITION_NED: lambda: [self._local_position()],
+            _MSG.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW: lambda: [self._servo_output()],
+            _MSG.MAVLINK_MSG_ID_AIS_VESSEL: self._ais_vessels,
+            _MSG.MAVLINK_MSG_ID_AUTOPILOT_VERSION: lambda: [self._autopilot_version()],
+        }
+        builder = builders.get(msg_id)
+        return builder() if builder is not None else []
+
+    def _time_boot_ms(self) -> int:
+        return int(self._time_s * 1000.0) & 0xFFFFFFFF
+
+    def _heartbeat(self) -> Message:
+        base = _MSG.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | _MSG.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
+        if self._mode == RoverMode.GUIDED:
+            base |= _MSG.MAV_MODE_FLAG_GUIDED_ENABLED
+        if self._mode == RoverMode.AUTO:
+            base |= _MSG.MAV_MODE_FLAG_AUTO_ENABLED | _MSG.MAV_MODE_FLAG_GUIDED_ENABLED
+        if self._armed:
+            base |= _MSG.MAV_MODE_FLAG_SAFETY_ARMED
+        status = _MSG.MAV_STATE_ACTIVE if self._armed else _MSG.MAV_STATE_STANDBY
+        return _MSG.MAVLink_heartbeat_message(
+            _MSG.MAV_TYPE_SURFACE_BOAT,
+            _MSG.MAV_AUTOPILOT_ARDUPILOTMEGA,
+            base,
+            int(self._mode),
+            status,
+            3,
+        )
+
+    def _sys_status(self) -> Message:
+        sensors = (
+            _MSG.MAV_SYS_STATUS_SENSOR_3D_GYRO
+            | _MSG.MAV_SYS_STATUS_SENSOR_3D_MAG
+            | _MSG.MAV_SYS_STATUS_SENSOR_GPS
+            | _MSG.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
+        )
+        # ArduPilot reports the geofence as healthy while it is not breached, present or not.
+        health = sensors | _MSG.MAV_SYS_STATUS_GEOFENCE
+        return _MSG.MAVLink_sys_status_message(
+            sensors, sensors, health, 100, 12600, -1, -1, 0, 0, 0, 0, 0, 0
+        )
+
+    def _noisy_pose(self) -> tuple[float, float, float]:
+        w = self.world
+        x, y, yaw = self.plant.state[:3]
+        nx, ny = self._rng.normal(0.0, w.gps_position_std_m, 2) if w.gps_position_std_m else (0, 0)
+        nyaw = self._rng.normal(0.0, w.compass_std_rad) if w.compass_std_rad else 0.0
+        return float(x + nx), float(y + ny), float(yaw + nyaw)
+
+    def _noisy_ground_velocity_enu(self) -> np.ndarray:
+        _, _, yaw, u, v, _ = self.plant.state
+        vel = ground_velocity_from_body(u, v, yaw, self.plant.current_enu_m_s)
+        if self.world.gps_velocity_std_m_s:
+            vel = vel + self._rng.normal(0.0, self.world.gps_velocity_std_m_s, 2)
+        return vel
+
+    def _attitude(self) -> Message:
+        _, _, yaw_enu = self._noisy_pose()
+        r = float(self.plant.state[5])
+        if self.world.gyro_std_rad_s:
+            r += float(self._rng.normal(0.0, self.world.gyro_std_rad_s))
+        # FLU yaw rate r (up) is FRD yawspeed with the sign flipped (z down).
+        return _MSG.MAVLink_attitude_message(
+            self._time_boot_ms(), 0.0, 0.0, yaw_enu_to_ned_rad(yaw_enu), 0.0, 0.0, -r
+        )
+
+    def _global_position(self) -> Message:
+        x, y, yaw_enu = self._noisy_pose()
+        lat, lon, alt = enu_to_geodetic(x, y, 0.0, self.world.origin)
+        ve, vn = self._noisy_ground_velocity_enu()
+        hdg_cdeg = int(round(math.degrees(yaw_enu_to_ned_rad(yaw_enu)) * 100.0)) % 36000
+        return _MSG.MAVLink_global_position_int_message(
+            self._time_boot_ms(),
+            int(round(lat * 1e7)),
+            int(round(lon * 1e7)),
+            int(round(alt * 1000.0)),
+            0,
+            _cm_s(vn),
+            _cm_s(ve),
+            0,
+            hdg_cdeg,
+        )
+
+    def _local_position(self) -> Message:
+        x, y, _ = self._noisy_pose()
+        ve, vn = self._noisy_ground_velocity_enu()
+        # NED about the world origin (the stub's EKF origin): x north, y east, z down.
+        return _MSG.MAVLink_local_position_ned_message(
+            self._time_boot_ms(), y, x, 0.0, float(vn), float(ve), 0.0
+        )
+
+    def _servo_output(self) -> Message:
+        servos = [0] * 16
+        servos[0], servos[2] = int(self._servo_us[0]), int(self._servo_us[1])
+        return _MSG.MAVLink_servo_output_raw_message(
+            int(self._time_s * 1e6) & 0xFFFFFFFF, 0, *servos
+        )
+
+    def _ais_vessels(self) -> list[Message]:
+        out = []
+        flags = (
+            _MSG.AIS_FLAGS_POSITION_ACCURACY
+            | _MSG.AIS_FLAGS_VALID_COG
+            | _MSG.AIS_FLAGS_VALID_VELOCITY
+            | _MSG.AIS_FLAGS_VALID_DIMENSIONS
+            | _MSG.AIS_FLAGS_VALID_NAME
+        )
+        for i, ob in enumerate(self.world.obstacles):
+            x, y = ob.position_at(self._world_time_s)
+            lat, lon, _ = enu_to_geodetic(x, y, 0.0, self.world.origin)
+            course_rad, speed_m_s = ob.course_speed_at(self._world_time_s)
+            # Heading = COG: the simulated vessel has no drift or leeway.
+            cog_cdeg = int(round(math.degrees(course_rad) * 100.0)) % 36000
+            size_m = max(1, int(round(ob.radius_m)))
+            name = (ob.name or f"OBSTACLE {i}").upper().encode("ascii", "replace")[:20]
+            out.append(
+                _MSG.MAVLink_ais_vessel_message(
+                    ob.mmsi or 970_000_001 + i,
+                    int(round(lat * 1e7)),
+                    int(round(lon * 1e7)),
+                    cog_cdeg,
+                    cog_cdeg,
+                    min(65534, int(round(speed_m_s * 100.0))),
+                    0,
+                    _MSG.AIS_NAV_STATUS_UNDER_WAY,
+                    _MSG.AIS_TYPE_UNKNOWN,
+                    size_m,
+                    size_m,
+                    min(255, size_m),
+                    min(255, size_m),
+                    b"",
+                    name,
+                    0,
+                    flags,
+                )
+            )
+        return out
+
+    def _autopilot_version(self) -> Message:
+        caps = (
+            _MSG.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+            | _MSG.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
+            | _MSG.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+        )
+        return _MSG.MAVLink_autopilot_version_message(
+            caps, _FIRMWARE_VERSION, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, self.system_id
+        )
+
+    # --- input -------------------------------------------------------------------------
+
+    def _for_us(self, target_system: int) -> bool:
+        return target_system in (0, self.system_id)
+
+    def _handle(self, msg: Message) -> None:
+        msg_type = msg.get_type()
+        if msg_type == "BAD_DATA":
+            self.counters.bad_frames += 1
+            if "signature" in str(getattr(msg, "reason", "")).lower():
+                self.counters.unsigned_rejected += 1
+            return
+        self.counters.frames_received += 1
+        handler = {
+            "HEARTBEAT": self._on_heartbeat,
+            "COMMAND_LONG": self._on_command_long,
+            "COMMAND_INT": self._on_command_int,
+            "SET_MODE": self._on_set_mode,
+            "PARAM_REQUEST_LIST": self._on_param_request_list,
+            "PARAM_REQUEST_READ": self._on_param_request_read,
+            "PARAM_SET": self._on_param_set,
+            "RC_CHANNELS_OVERRIDE": self._on_rc_override,
+            "REQUEST_DATA_STREAM": self._on_request_data_stream,
+            "MISSION_REQUEST_LIST": self._on_mission_request_list,
+            "MISSION_COUNT": self._on_mission_count,
+            "MISSION_ITEM_INT": self._on_mission_item_int,
+            "MISSION_REQUEST_INT": self._on_mission_request,
+            "MISSION_REQUEST": self._on_mission_request,
+            "MISSION_CLEAR_ALL": self._on_mission_clear_all,
+            "MISSION_CURRENT": self._on_mission_progress,
+            "MISSION_ITEM_REACHED": self._on_mission_progress,
+        }.get(msg_type)
+        if handler is not None:
+            handler(msg)
+
+    def _on_heartbeat(self, msg: Message) -> None:
+        # ArduPilot counts any heartbeat from SYSID_MYGCS as "the GCS is there".
+        if msg.get_srcSystem() == int(self._params["SYSID_MYGCS"]):
+            self._gcs_heartbeat_s = self._time_s
+
+    def _on_command_long(self, msg: Message) -> None:
+        if not self._for_us(msg.target_system):
+            return
+        params = (
+            msg.param1,
+            msg.param2,
+            msg.param3,
+            msg.param4,
+            msg.param5,
+            msg.param6,
+            msg.param7,
+        )
+        self._ack(msg.command, self._command_result(msg.command, params, msg), msg)
+
+    def _on_command_int(self, msg: Message) -> None:
+        if not self._for_us(msg.target_system):
+            return
+        params = (msg.param1, msg.param2, msg.param3, msg.param4, float(msg.x), float(msg.y), msg.z)
+        self._ack(msg.command, self._command_result(msg.command, params, msg), msg)
+
+    def _command_result(self, command: int, p: tuple[float, ...], msg: Message) -> int:
+        self.counters.commands += 1
+        if command == _MSG.MAV_CMD_COMPONENT_ARM_DISARM:
+            return self._arm(p[0] >= 0.5, int(p[1]) == _FORCE_ARM_MAGIC)
+        if command == _MSG.MAV_CMD_DO_SET_MODE:
+            if not int(p[0]) & _MSG.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+                return int(_MSG.MAV_RESULT_DENIED)
+            return self._set_mode(int(p[1]))
+        if command == _MSG.MAV_CMD_SET_MESSAGE_INTERVAL:
+            msg_id, interval_us = int(p[0]), p[1]
+            if msg_id not in DEFAULT_STUB_RATES_HZ:
+                return int(_MSG.MAV_RESULT_DENIED)
+            if interval_us == 0:  # 0: back to the default rate
+                rate_hz = DEFAULT_STUB_RATES_HZ[msg_id]
+                self._set_interval(msg_id, 1.0 / rate_hz if rate_hz > 0 else 0.0)
+            else:
+                self._set_interval(msg_id, interval_us * 1e-6 if interval_us > 0 else 0.0)
+            return int(_MSG.MAV_RESULT_ACCEPTED)
+        if command == _MSG.MAV_CMD_GET_MESSAGE_INTERVAL:
+            msg_id = int(p[0])
+            interval = self._intervals_s.get(msg_id)
+            self._send(
+                _MSG.MAVLink_message_interval_message(
+                    msg_id, int(round(interval * 1e6)) if interval else -1
+                )
+            )
+            return int(_MSG.MAV_RESULT_ACCEPTED)
+        if command in (_MSG.MAV_CMD_REQUEST_MESSAGE, _MSG.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES):
+            msg_id = (
+                int(p[0])
+                if command == _MSG.MAV_CMD_REQUEST_MESSAGE
+                else _MSG.MAVLINK_MSG_ID_AUTOPILOT_VERSION
+            )
+            out = self._build(msg_id)
+            if not out:
+                return int(_MSG.MAV_RESULT_DENIED)
+            for m in out:
+                self._send(m)
+            return int(_MSG.MAV_RESULT_ACCEPTED)
+        self.counters.commands_unsupported += 1
+        log.debug("stub: unsupported command %d from %d", command, msg.get_srcSystem())
+        return int(_MSG.MAV_RESULT_UNSUPPORTED)
+
+    def _arm(self, arm: bool, force: bool) -> int:
+        if (
+            arm
+            and not force
+            and self._mode
+            not in (
+                RoverMode.MANUAL,
+                RoverMode.HOLD,
+                RoverMode.ACRO,
+                RoverMode.STEERING,
+                RoverMode.GUIDED,
+                RoverMode.AUTO,
+            )
+        ):
+            return int(_MSG.MAV_RESULT_FAILED)  # ArduPilot refuses arming in some modes
+        if arm != self._armed:
+            log.info("stub: %s", "armed" if arm else "disarmed")
+        self._armed = arm
+        return int(_MSG.MAV_RESULT_ACCEPTED)
+
+    def _set_mode(self, custom_mode: int) -> int:
+        try:
+            mode = RoverMode(custom_mode)
+        except ValueError:
+            return int(_MSG.MAV_RESULT_FAILED)
+        if mode == RoverMode.INITIALISING:
+            return int(_MSG.MAV_RESULT_FAILED)
+        if mode != self._mode:
+            log.info("stub: mode %s", mode.name)
+        self._mode = mode
+        return int(_MSG.MAV_RESULT_ACCEPTED)
+
+    def _on_set_mode(self, msg: Message) -> None:
+        if not self._for_us(msg.target_system):
+            return
+        if msg.base_mode & _MSG.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+            result = self._set_mode(int(msg.custom_mode))
+        else:
+            result = int(_MSG.MAV_RESULT_DENIED)
+        self._ack(_MSG.MAVLINK_MSG_ID_SET_MODE, result, msg)
+
+    def _param_value(self, name: str) -> Message:
+        names = list(self._params)
+        return _MSG.MAVLink_param_value_message(
+            name.encode("ascii"),
+            self._params[name],
+            DEFAULT_PARAMETERS[name].param_type,
+            len(names),
+            names.index(name),
+        )
+
+    def _on_param_request_list(self, msg: Message) -> None:
+        if self._for_us(msg.target_system):
+            for name in self._params:
+                self._send(self._param_value(name))
+
+    def _on_param_request_read(self, msg: Message) -> None:
+        if not self._for_us(msg.target_system):
+            return
+        names = list(self._params)
+        if msg.param_index >= 0:
+            if msg.param_index < len(names):
+                self._send(self._param_value(names[msg.param_index]))
+        elif msg.param_id in self._params:
+            self._send(self._param_value(msg.param_id))
+
+    def _on_param_set(self, msg: Message) -> None:
+        name = msg.param_id
+        if not self._for_us(msg.target_system) or name not in self._params:
+            return  # ArduPilot does not answer for unknown parameters
+        spec = DEFAULT_PARAMETERS[name]
+        value = float(msg.param_value)
+        if math.isfinite(value):
+            value = min(spec.maximum, max(spec.minimum, value))
+            if spec.param_type != _F32:
+                value = float(round(value))
+            self._params[name] = value
+        self._send(self._param_value(name))
+
+    def _on_rc_override(self, msg: Message) -> None:
+        if msg.get_srcSystem() != int(self._params["SYSID_MYGCS"]):
+            self.counters.overrides_wrong_sysid += 1
+            return
+        if msg.target_system != self.system_id:
+            self.counters.overrides_wrong_target += 1
+            return
+        if self._params["RC_OVERRIDE_TIME"] == 0.0:
+            self.counters.overrides_disabled += 1
+            return
+        self.counters.overrides_accepted += 1
+        for i in range(18):
+            value = int(getattr(msg, f"chan{i + 1}_raw"))
+            o = self._overrides[i]
+            if i < 8:
+                if value == 65535:
+                    continue
+                if value == 0:
+                    o.pwm_us, o.set_s = 0, -math.inf
+                    continue
+            else:
+                if value in (0, 65535):
+                    continue
+                if value == 65534:
+                    o.pwm_us, o.set_s = 0, -math.inf
+                    continue
+            o.pwm_us, o.set_s = value, self._time_s
+
+    def _on_request_data_stream(self, msg: Message) -> None:
+        if not self._for_us(msg.target_system):
+            return
+        streams = (
+            list(_DATA_STREAMS)
+            if msg.req_stream_id == _MSG.MAV_DATA_STREAM_ALL
+            else [msg.req_stream_id]
+        )
+        for stream in streams:
+            for msg_id in _DATA_STREAMS.get(stream, ()):
+                on = msg.start_stop and msg.req_message_rate > 0
+                self._set_interval(msg_id, 1.0 / msg.req_message_rate if on else 0.0)
+
+    def _on_mission_request_list(self, msg: Message) -> None:
+        if self._for_us(msg.target_system):
+            count = len(self._mission) if msg.mission_type == MISSION_TYPE_MISSION else 0
+            self._send(
+                _MSG.MAVLink_mission_count_message(
+                    msg.get_srcSystem(), msg.get_srcComponent(), count, msg.mission_type
+                )
+            )
+
+    def _mission_ack(self, target: tuple[int, int], result: int, mission_type: int) -> None:
+        self._send(_MSG.MAVLink_mission_ack_message(target[0], target[1], result, mission_type))
+
+    def _request_item(self, up: _MissionUpload) -> None:
+        up.requested_s = self._time_s
+        self._send(
+            _MSG.MAVLink_mission_request_int_message(
+                up.requester[0], up.requester[1], len(up.items), MISSION_TYPE_MISSION
+            )
+        )
+
+    def _on_mission_count(self, msg: Message) -> None:
+        if not self._for_us(msg.target_system):
+            return
+        requester = (msg.get_srcSystem(), msg.get_srcComponent())
+        if msg.mission_type != MISSION_TYPE_MISSION:
+            self._mission_ack(requester, int(_MSG.MAV_MISSION_UNSUPPORTED), msg.mission_type)
+            return
+        if msg.count == 0:
+            self._upload = None
+            self._mission = []
+            self._mission_version += 1
+            self._mission_ack(requester, int(_MSG.MAV_MISSION_ACCEPTED), msg.mission_type)
+            return
+        self._upload = _MissionUpload(int(msg.count), requester)  # a new count restarts
+        self._request_item(self._upload)
+
+    def _on_mission_item_int(self, msg: Message) -> None:
+        up = self._upload
+        if up is None or not self._for_us(msg.target_system):
+            return
+        if (msg.get_srcSystem(), msg.get_srcComponent()) != up.requester:
+            return
+        if msg.seq != len(up.items):
+            return  # a duplicate or out of order: the re-request asks again
+        up.items.append(MissionItem.from_message(msg))
+        up.rerequests = 0
+        if len(up.items) < up.count:
+            self._request_item(up)
+            return
+        self._mission = up.items
+        self._mission_version += 1
+        self._upload = None
+        log.info("stub: mission of %d items stored (v%d)", up.count, self._mission_version)
+        self._mission_ack(up.requester, int(_MSG.MAV_MISSION_ACCEPTED), MISSION_TYPE_MISSION)
+
+    def _mission_upload_watch(self) -> None:
+        up = self._upload
+        if up is None or self._time_s - up.requested_s < MISSION_REREQUEST_S:
+            return
+        if up.rerequests >= MISSION_REREQUESTS:
+            log.warning("stub: mission upload abandoned at item %d", len(up.items))
+            self._mission_ack(
+                up.requester, int(_MSG.MAV_MISSION_OPERATION_CANCELLED), MISSION_TYPE_MISSION
+            )
+            self._upload = None
+            return
+        up.rerequests += 1
+        self._request_item(up)
+
+    def _on_mission_request(self, msg: Message) -> None:
+        if not self._for_us(msg.target_system):
+            return
+        requester = (msg.get_srcSystem(), msg.get_srcComponent())
+        if msg.mission_type != MISSION_TYPE_MISSION or not 0 <= msg.seq < len(self._mission):
+            self._mission_ack(requester, int(_MSG.MAV_MISSION_INVALID_SEQUENCE), msg.mission_type)
+            return
+        # MISSION_REQUEST (legacy) is answered with MISSION_ITEM_INT too (ArduPilot: ITEM).
+        self._send(self._mission[msg.seq].to_message(*requester))
+
+    def _on_mission_clear_all(self, msg: Message) -> None:
+        if not self._for_us(msg.target_system):
+            return
+        requester = (msg.get_srcSystem(), msg.get_srcComponent())
+        if msg.mission_type == MISSION_TYPE_MISSION:
+            self._mission = []
+            self._upload = None
+            self._mission_version += 1
+        self._mission_ack(requester, int(_MSG.MAV_MISSION_ACCEPTED), msg.mission_type)
+
+    def _on_mission_progress(self, msg: Message) -> None:
+        if msg.get_srcSystem() == self.system_id:
+            return
+        kind = "current" if msg.get_type() == "MISSION_CURRENT" else "reached"
+        self._mission_reports.append(
+            MissionReport(
+                kind, int(msg.seq), self._time_s, msg.get_srcSystem(), self._mission_version
+            )
+        )
+        if kind == "current":
+            self._send(
+                _MSG.MAVLink_mission_current_message(
+                    msg.seq, msg.total, msg.mission_state, msg.mission_mode
+                )
+            )
+        else:
+            self._send(_MSG.MAVLink_mission_item_reached_message(msg.seq))
+
+
+def _cm_s(velocity_m_s: float) -> int:
+    return int(max(-32767, min(32767, round(velocity_m_s * 100.0))))
+
+
+# --- command line ------------------------------------------------------------------------
+
+
+def _parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
+    p = argparse.ArgumentParser(
+        prog="python -m seadrone.firmware_bridge.sitl.stub",
+        description="SITL stub: ArduPilot Rover boat over MAVLink",
+    )
+    where = p.add_mutually_exclusive_group(required=True)
+    where.add_argument("--udp", metavar="HOST:PORT", help="listen on UDP HOST:PORT")
+    where.add_argument("--udpout", metavar="HOST:PORT", help="send to a GCS at HOST:PORT")
+    where.add_argument("--serial", metavar="PATH", help="open a serial device or pty end")
+    where.add_argument(
+        "--pty",
+        metavar="LINK",
+        nargs="?",
+        const="",
+        help="create a pty pair (optionally symlinked as LINK), print its path",
+    )
+    p.add_argument("--baud", type=int, default=57600)
+    p.add_argument("--profile", default="wamv", help="vessel profile name or TOML path")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--sysid", type=int, default=1)
+    p.add_argument(
+        "--start", default="0,0,0", metavar="X,Y,YAW_DEG", help="start pose, ENU metres and degrees"
+    )
+    p.add_argument("--origin", default="63.4389,10.3995", metavar="LAT,LON")
+    p.add_argument("--current", default="0,0", metavar="EAST,NORTH", help="water current, m/s")
+    p.add_argument(
+        "--obstacle",
+        action="append",
+        default=[],
+        metavar="X,Y,RADIUS,SPEED,COURSE_DEG",
+        help="a constant-velocity vessel",
+    )
+    p.add_argument("--signing-key", metavar="PATH", help="raw 32-byte MAVLink 2 signing key")
+    p.add_argument("--duration", type=float, default=0.0, help="seconds to run (0 = forever)")
+    p.add_argument("--no-noise", action="store_true", help="perfect sensors")
+    return p.parse_args(argv)
+
+
+def _floats(text: str, n: int, what: str) -> list[float]:
+    try:
+        values = [float(v) for v in text.split(",")]
+    except ValueError:
+        values = []
+    if len(values) != n or not all(math.isfinite(v) for v in values):
+        raise ValueError(f"{what}: expected {n} comma-separated numbers, got {text!r}")
+    return values
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the stub until ``--duration`` ends or SIGINT/SIGTERM arrives."""
+    args = _parse_args(argv)
+    try:
+        x, y, yaw_deg = _floats(args.start, 3, "--start")
+        lat, lon = _floats(args.origin, 2, "--origin")
+        current = _floats(args.current, 2, "--current")
+        obstacles = []
+        for text in args.obstacle:
+            ox, oy, radius, speed, course_deg = _floats(text, 5, "--obstacle")
+            obstacles.append(StubObstacle(ox, oy, radius, speed, math.radians(course_deg)))
+        world = StubWorld(
+            profile=load_profile(args.profile),
+            start_state=(x, y, math.radians(yaw_deg), 0.0, 0.0, 0.0),
+            origin=GeodeticOrigin(lat, lon),
+            obstacles=obstacles,
+            current_enu_m_s=(current[0], current[1]),
+            seed=args.seed,
+        )
+        if args.no_noise:
+            world.gps_position_std_m = world.gps_velocity_std_m_s = 0.0
+            world.compass_std_rad = world.gyro_std_rad_s = 0.0
+        key = load_signing_key(args.signing_key) if args.signing_key else None
+        settings = StubSettings(system_id=args.sysid, signing_key=key)
+    except ValueError as e:
+        print(f"stub: {e}", file=sys.stderr)
+        return 2
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s: %(message)s")
+    pty: PtyPair | None = None
+    transport: Transport
+    if args.udp or args.udpout:
+        host, _, port = (args.udp or args.udpout).rpartition(":")
+        transport = UdpTransport(host, int(port), listen=bool(args.udp))
+    elif args.serial:
+        transport = SerialTransport(args.serial, args.baud)
+    else:
+        pty = open_pty_pair(args.pty or None)
+        transport = FdTransport(pty.master_fd, f"pty:{pty.path}")
+    try:
+        transport.open()
+    except OSError as e:
+        print(f"stub: cannot open {transport.description}: {e}", file=sys.stderr)
+        return 2
+    where = (
+        f"pty:{pty.path}"
+        if pty is not None
+        else f"udpin:{transport.host}:{transport.port}"
+        if isinstance(transport, UdpTransport) and transport.listen
+        else transport.description
+    )
+    print(f"stub: serving {where}", flush=True)
+    stub = SitlStub(world, transport, settings)
+
+    def on_signal(_signum: int, _frame: FrameType | None) -> None:
+        stub.request_stop()
+
+    signal.signal(signal.SIGTERM, on_signal)
+    signal.signal(signal.SIGINT, on_signal)
+    try:
+        if args.duration > 0.0:
+            stub.run_for(args.duration)
+        else:
+            stub.run_for(math.inf)
+    finally:
+        stub.stop()
+        if pty is not None:
+            pty.close()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,380 @@
+"""Tracks of other vessels: ingest observations, smooth them, predict them, forget stale ones.
+
+``tracker.ingest(obs)`` / ``tracker.ingest_ais(record)`` → ``tracker.tracks(now_s, own_xy)`` →
+``predict(track, times_s)``.
+
+Filter: one constant-velocity Kalman filter per vessel. The state is position and velocity on
+each ENU axis; both axes share one 2×2 covariance because the noise below is isotropic::
+
+    symbol  code name                     unit    meaning
+    ------  ----------------------------  ------  ------------------------------------------
+    X       state[:, 0|1]                 m, m/s  [p, v] on the east | north axis
+    P       cov                           -       covariance of [p, v] (same for both axes)
+    F       [[1, dt], [0, 1]]             -       constant-velocity transition over dt
+    Q       q [[dt³/3, dt²/2], [dt²/2, dt]]       white-noise acceleration, q =
+                                                  accel_noise_m2_s3 (how hard vessels turn)
+    R       diag(σp², σv²)                        σp = position_sigma_m, σv = velocity_sigma_m_s
+
+Observations give a position and, when known, a velocity (ENU from a scenario, or AIS course
+and speed over ground); without a velocity only the position row of H is used and the filter
+infers the velocity from successive fixes. A new track starts at the observed position with
+the observed velocity, or at rest with ``initial_velocity_sigma_m_s`` when none is given.
+
+AIS conventions (ITU-R M.1371): COG is nautical (0 north, clockwise); dimensions are measured
+from the position reference point (the GNSS antenna), 0 = unknown. The radius is that of the
+circle about the reported position that encloses the hull:
+``hypot(max(to_bow, to_stern), max(to_port, to_starboard))`` (half the diagonal when the
+antenna is amidships); ``default_radius_m`` when all four are unknown. Converting knots,
+centidegrees and "not available" values is the bridge's job: ``AisRecord`` takes m/s, degrees
+and ``None``.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass, replace
+from typing import Literal
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from seadrone.runtime.control.situation import cpa
+
+TrackId = int | str
+GeodeticToEnu = Callable[[float, float], tuple[float, float]]
+"""(lat_deg, lon_deg) -> (east_m, north_m) in the local frame; supplied by the caller."""
+SortOrder = Literal["distance", "risk", "id"]
+
+_FULL_TURN_DEG = 360.0
+
+
+@dataclass(frozen=True)
+class TrackerConfig:
+    """Parameters of ``Tracker`` (1-sigma noises).
+
+    position_sigma_m: noise of an observed position (AIS/GNSS fix).
+    velocity_sigma_m_s: noise of an observed velocity (per ENU axis).
+    accel_noise_m2_s3: q, spectral density of the white-noise acceleration; larger follows
+        manoeuvres faster, smaller smooths more.
+    initial_velocity_sigma_m_s: uncertainty of a new track's velocity when none is observed.
+    max_age_s: a track without an update for longer than this is stale and expires.
+    default_radius_m: a vessel's radius when its dimensions are unknown.
+    risk_horizon_s: ``order="risk"`` ranks by the closest approach within this time.
+    """
+
+    position_sigma_m: float = 3.0
+    velocity_sigma_m_s: float = 0.3
+    accel_noise_m2_s3: float = 0.01
+    initial_velocity_sigma_m_s: float = 5.0
+    max_age_s: float = 30.0
+    default_radius_m: float = 5.0
+    risk_horizon_s: float = 300.0
+
+    def __post_init__(self) -> None:
+        for name in (
+            "position_sigma_m",
+            "velocity_sigma_m_s",
+            "initial_velocity_sigma_m_s",
+            "max_age_s",
+            "default_radius_m",
+            "risk_horizon_s",
+        ):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0.0):
+                raise ValueError(f"{name}: must be finite and > 0, got {value!r}")
+        if not (math.isfinite(self.accel_noise_m2_s3) and self.accel_noise_m2_s3 >= 0.0):
+            raise ValueError(
+                f"accel_noise_m2_s3: must be finite and >= 0, got {self.accel_noise_m2_s3!r}"
+            )
+
+
+@dataclass(frozen=True)
+class EnuObservation:
+    """A fix already in the local frame (scenario traffic, simulator); ``None`` = not known."""
+
+    id: TrackId
+    time_s: float
+    x_m: float
+    y_m: float
+    vx_m_s: float | None = None
+    vy_m_s: float | None = None
+    radius_m: float | None = None
+    source: str = "scenario"
+
+
+@dataclass(frozen=True)
+class AisRecord:
+    """An AIS position report with the vessel's static dimensions; ``None`` = not available."""
+
+    mmsi: int
+    time_s: float
+    lat_deg: float
+    lon_deg: float
+    cog_deg: float | None = None
+    sog_m_s: float | None = None
+    to_bow_m: float | None = None
+    to_stern_m: float | None = None
+    to_port_m: float | None = None
+    to_starboard_m: float | None = None
+    source: str = "ais"
+
+
+@dataclass(frozen=True)
+class Track:
+    """Estimate of one vessel at ``time_s``; ``last_update_s`` is its latest observation."""
+
+    id: TrackId
+    time_s: float
+    last_update_s: float
+    x_m: float
+    y_m: float
+    vx_m_s: float
+    vy_m_s: float
+    radius_m: float
+    source: str
+    updates: int
+
+    @property
+    def speed_m_s(self) -> float:
+        return math.hypot(self.vx_m_s, self.vy_m_s)
+
+    @property
+    def course_deg(self) -> float:
+        """Nautical course over ground, [0, 360); 0 for a vessel at rest."""
+        return math.degrees(math.atan2(self.vx_m_s, self.vy_m_s)) % _FULL_TURN_DEG
+
+    @property
+    def xy(self) -> np.ndarray:
+        return np.array([self.x_m, self.y_m])
+
+    @property
+    def v_enu(self) -> np.ndarray:
+        return np.array([self.vx_m_s, self.vy_m_s])
+
+    def at(self, time_s: float) -> Track:
+        """This track extrapolated at constant velocity to ``time_s``."""
+        x, y = predict(self, [time_s])[0]
+        return replace(self, time_s=float(time_s), x_m=float(x), y_m=float(y))
+
+
+def predict(track: Track, times_s: ArrayLike) -> np.ndarray:
+    """Positions (n, 2) at absolute ``times_s`` (the tracker's clock), constant velocity."""
+    t = np.asarray(times_s, dtype=float).reshape(-1, 1)
+    return track.xy + (t - track.time_s) * track.v_enu
+
+
+def radius_from_dimensions(
+    to_bow_m: float | None,
+    to_stern_m: float | None,
+    to_port_m: float | None,
+    to_starboard_m: float | None,
+    default_radius_m: float,
+) -> float:
+    """Radius of the circle about the antenna that encloses the hull (see module docstring)."""
+    dims = [
+        0.0 if d is None or not math.isfinite(d) or d < 0.0 else float(d)
+        for d in (to_bow_m, to_stern_m, to_port_m, to_starboard_m)
+    ]
+    bow, stern, port, starboard = dims
+    if not any(dims):
+        return default_radius_m
+    return math.hypot(max(bow, stern), max(port, starboard))
+
+
+def _finite(name: str, *values: float) -> None:
+    for v in values:
+        if not math.isfinite(v):
+            raise ValueError(f"{name}: must be finite, got {v!r}")
+
+
+class _Filter:
+    """The mutable Kalman state behind one track."""
+
+    def __init__(
+        self, time_s: float, pos: np.ndarray, vel: np.ndarray | None, cfg: TrackerConfig
+    ) -> None:
+        self.time_s = time_s
+        self.state = np.vstack([pos, np.zeros(2) if vel is None else vel])  # rows p, v
+        vel_sigma = cfg.initial_velocity_sigma_m_s if vel is None else cfg.velocity_sigma_m_s
+        self.cov = np.diag([cfg.position_sigma_m**2, vel_sigma**2])
+
+    def step(
+        self, time_s: float, pos: np.ndarray, vel: np.ndarray | None, cfg: TrackerConfig
+    ) -> None:
+        dt = time_s - self.time_s
+        f = np.array([[1.0, dt], [0.0, 1.0]])
+        q = cfg.accel_noise_m2_s3 * np.array([[dt**3 / 3.0, dt**2 / 2.0], [dt**2 / 2.0, dt]])
+        state = f @ self.state
+        cov = f @ self.cov @ f.T + q
+        if vel is None:
+            h = np.array([[1.0, 0.0]])
+            z = pos.reshape(1, 2)
+            r = np.array([[cfg.position_sigma_m**2]])
+        else:
+            h = np.eye(2)
+            z = np.vstack([pos, vel])
+            r = np.diag([cfg.position_sigma_m**2, cfg.velocity_sigma_m_s**2])
+        s = h @ cov @ h.T + r
+        gain = np.linalg.solve(s, h @ cov).T  # K = P Hᵀ S⁻¹ (S and P symmetric)
+        self.state = state + gain @ (z - h @ state)
+        # Joseph form keeps P symmetric positive definite over long runs.
+        i_kh = np.eye(2) - gain @ h
+        self.cov = i_kh @ cov @ i_kh.T + gain @ r @ gain.T
+        self.time_s = time_s
+
+
+class Tracker:
+    """Tracks of any number of vessels, keyed by id (MMSI for AIS)."""
+
+    def __init__(
+        self, config: TrackerConfig | None = None, geodetic_to_enu: GeodeticToEnu | None = None
+    ) -> None:
+        self.config = config or TrackerConfig()
+        self._geodetic_to_enu = geodetic_to_enu
+        self._filters: dict[TrackId, _Filter] = {}
+        self._meta: dict[TrackId, tuple[float, str, int]] = {}  # radius_m, source, updates
+
+    def __len__(self) -> int:
+        return len(self._filters)
+
+    def __iter__(self) -> Iterator[Track]:
+        return iter(self._track(i) for i in self._filters)
+
+    def ingest(self, obs: EnuObservation) -> Track:
+        """Fold one ENU observation into its track (created if new). Returns the track.
+
+        An observation older than the track's last update is ignored (out-of-order delivery);
+        a velocity needs both components or is treated as unknown.
+        """
+        _finite("time_s", obs.time_s)
+        _finite("x_m/y_m", obs.x_m, obs.y_m)
+        pos = np.array([obs.x_m, obs.y_m], dtype=float)
+        vel = None
+        if obs.vx_m_s is not None and obs.vy_m_s is not None:
+            _finite("vx_m_s/vy_m_s", obs.vx_m_s, obs.vy_m_s)
+            vel = np.array([obs.vx_m_s, obs.vy_m_s], dtype=float)
+        return self._fold(obs.id, obs.time_s, pos, vel, obs.radius_m, obs.source)
+
+    def ingest_ais(self, record: AisRecord, geodetic_to_enu: GeodeticToEnu | None = None) -> Track:
+        """Fold one AIS record in; lat/lon go through the given (or the constructor's) converter."""
+        to_enu = geodetic_to_enu or self._geodetic_to_enu
+        if to_enu is None:
+            raise ValueError("geodetic_to_enu: an AIS record needs a lat/lon -> ENU converter")
+        _finite("time_s", record.time_s)
+        _finite("lat_deg/lon_deg", record.lat_deg, record.lon_deg)
+        east_m, north_m = to_enu(record.lat_deg, record.lon_deg)
+        vel = None
+        if record.cog_deg is not None and record.sog_m_s is not None:
+            _finite("cog_deg/sog_m_s", record.cog_deg, record.sog_m_s)
+            cog_rad = math.radians(record.cog_deg)
+            # Nautical course (clockwise from north) -> ENU components: east = sin, north = cos.
+            vel = record.sog_m_s * np.array([math.sin(cog_rad), math.cos(cog_rad)])
+        radius_m = None
+        dims = (record.to_bow_m, record.to_stern_m, record.to_port_m, record.to_starboard_m)
+        if any(d for d in dims):
+            radius_m = radius_from_dimensions(*dims, default_radius_m=self.config.default_radius_m)
+        pos = np.array([east_m, north_m], dtype=float)
+        _finite("geodetic_to_enu result", *pos)
+        return self._fold(record.mmsi, record.time_s, pos, vel, radius_m, record.source)
+
+    def _fold(
+        self,
+        track_id: TrackId,
+        time_s: float,
+        pos: np.ndarray,
+        vel: np.ndarray | None,
+        radius_m: float | None,
+        source: str,
+    ) -> Track:
+        cfg = self.config
+        if radius_m is not None and not (math.isfinite(radius_m) and radius_m >= 0.0):
+            raise ValueError(f"radius_m: must be finite and >= 0, got {radius_m!r}")
+        # AIS static data (dimensions) arrives in other messages than positions: keep the last.
+        old_radius_m, _, updates = self._meta.get(track_id, (cfg.default_radius_m, source, 0))
+        filt = self._filters.get(track_id)
+        if filt is not None and time_s - filt.time_s > cfg.max_age_s:
+            filt = None  # stale: a fresh start beats filtering across a long gap
+        if filt is None:
+            self._filters[track_id] = _Filter(time_s, pos, vel, cfg)
+            self._meta[track_id] = (old_radius_m if radius_m is None else radius_m, source, 1)
+            return self._track(track_id)
+        if time_s < filt.time_s:
+            return self._track(track_id)
+        filt.step(time_s, pos, vel, cfg)
+        self._meta[track_id] = (old_radius_m if radius_m is None else radius_m, source, updates + 1)
+        return self._track(track_id)
+
+    def _track(self, track_id: TrackId) -> Track:
+        filt = self._filters[track_id]
+        radius_m, source, updates = self._meta[track_id]
+        (x, y), (vx, vy) = filt.state
+        return Track(
+            id=track_id,
+            time_s=filt.time_s,
+            last_update_s=filt.time_s,
+            x_m=float(x),
+            y_m=float(y),
+            vx_m_s=float(vx),
+            vy_m_s=float(vy),
+            radius_m=radius_m,
+            source=source,
+            updates=updates,
+        )
+
+    def get(self, track_id: TrackId) -> Track | None:
+        """The track at its last update, or ``None``."""
+        return self._track(track_id) if track_id in self._filters else None
+
+    def expire(self, now_s: float) -> list[TrackId]:
+        """Drop tracks not updated for more than ``max_age_s``; returns their ids."""
+        stale = [i for i, f in self._filters.items() if now_s - f.time_s > self.config.max_age_s]
+        for i in stale:
+            del self._filters[i]
+            del self._meta[i]
+        return stale
+
+    def tracks(
+        self,
+        now_s: float,
+        own_xy: ArrayLike | None = None,
+        own_v_enu: ArrayLike | None = None,
+        order: SortOrder = "distance",
+    ) -> list[Track]:
+        """Live (not stale) tracks extrapolated to ``now_s``, sorted by ``order``.
+
+        * ``distance``: clearance now (range to ``own_xy`` less the vessel's radius);
+        * ``risk``: clearance at the closest approach within ``risk_horizon_s`` (own ship at
+          ``own_v_enu``, default at rest), ties by the time of that approach;
+        * ``id``: by id (the default without ``own_xy``).
+        Stale tracks are skipped, not removed: call ``expire`` for that.
+        """
+        live = [
+            self._track(i).at(now_s)
+            for i, f in self._filters.items()
+            if now_s - f.time_s <= self.config.max_age_s
+        ]
+        if own_xy is None or order == "id":
+            return sorted(live, key=lambda t: str(t.id))
+        p_o = np.asarray(own_xy, dtype=float).reshape(2)
+        v_o = np.zeros(2) if own_v_enu is None else np.asarray(own_v_enu, float).reshape(2)
+        if order == "distance":
+            return sorted(live, key=lambda t: float(np.hypot(*(t.xy - p_o))) - t.radius_m)
+        if order == "risk":
+            return sorted(live, key=lambda t: self._risk_key(t, p_o, v_o))
+        raise ValueError(f"order: must be 'distance', 'risk' or 'id', got {order!r}")
+
+    def _risk_key(self, track: Track, p_o: np.ndarray, v_o: np.ndarray) -> tuple[float, float]:
+        _, tcpa_s = cpa(p_o, v_o, track.xy, track.v_enu)
+        # Range² is convex in time, so the closest approach within [0, H] is at clip(tcpa).
+        t_s = min(tcpa_s, self.config.risk_horizon_s)
+        gap = (track.xy + track.v_enu * t_s) - (p_o + v_o * t_s)
+        return float(np.hypot(*gap)) - track.radius_m, t_s
+
+
+def predict_all(tracks: Sequence[Track], times_s: ArrayLike) -> np.ndarray:
+    """Positions (m, n, 2) of m tracks at n absolute times, as the planner's horizon needs."""
+    t = np.asarray(times_s, dtype=float).reshape(-1)
+    if not tracks:
+        return np.zeros((0, t.size, 2))
+    return np.stack([predict(tr, t) for tr in tracks])

@@ -1,0 +1,145 @@
+"""Closed-loop simulation: the generated MPC against the numpy truth plant.
+
+::
+
+    for each control period:
+        plan  = controller.step(state, t, vessels)      # guidance + MPC (generated C)
+        state = plant.step(plan.thrust_n, period)       # RK4 sub-steps, thrust lag, current
+
+The plant is the profile's model with quadratic drag, first-order thruster lag and the
+scenario's water current; the MPC is told nothing about the current (it has no estimate
+here). Obstacles move at constant velocity and are given to the controller exactly.
+The run stops when the goal is reached (within tolerance and at rest) or at ``duration_s``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from seadrone.firmware_bridge.vessel.plant import Plant
+from seadrone.runtime.control.controller import (
+    Controller,
+    ControllerConfig,
+    Vessel,
+    parse_controller_config,
+)
+from seadrone.runtime.control.estimator import CurrentEstimator, NavMeasurement
+from seadrone.runtime.control.route import within_goal
+from seadrone.runtime.control.solver import MpcSolver
+from seadrone.runtime.evaluation.results import History, TrafficFreeTimes, result_json
+from seadrone.runtime.evaluation.scenario import Scenario
+
+
+@dataclass
+class SimulationRun:
+    scenario: Scenario
+    history: History
+    result: dict[str, Any]
+
+
+def vessels_at(scenario: Scenario, t_s: float) -> list[Vessel]:
+    out = []
+    for o in scenario.obstacles:
+        x, y = o.position_at(t_s)
+        vx, vy = o.velocity_at(t_s)  # a scripted manoeuvre changes it
+        out.append(Vessel(x, y, vx, vy, o.radius_m))
+    return out
+
+
+def controller_config(scenario: Scenario) -> ControllerConfig:
+    return parse_controller_config(scenario.controller, scenario.source)
+
+
+def ground_measurement(
+    t_s: float, state: np.ndarray, current_enu_m_s: np.ndarray
+) -> NavMeasurement:
+    """What GNSS and compass would report for a truth state: position, velocity over ground
+    (through-water velocity rotated to ENU plus the current), yaw and yaw rate."""
+    c, s = math.cos(state[2]), math.sin(state[2])
+    ve = state[3] * c - state[4] * s + current_enu_m_s[0]
+    vn = state[3] * s + state[4] * c + current_enu_m_s[1]
+    return NavMeasurement(t_s, state[0], state[1], state[2], state[5], ve, vn)
+
+
+def simulate(
+    scenario: Scenario,
+    solver: MpcSolver | None = None,
+    config: ControllerConfig | None = None,
+    backend: str = "ipopt",
+    estimate_current: bool = True,
+    traffic_free: TrafficFreeTimes | None = None,
+) -> SimulationRun:
+    """Run the scenario. With ``estimate_current`` the MPC gets the on-line estimate of the
+    water current (``runtime/control/estimator.py``, fed with what GNSS and compass would measure)
+    once the estimator says it is valid; without it the MPC assumes still water.
+    ``traffic_free`` is the memo of traffic-free runs behind ``time_lost_s`` (see
+    :func:`traffic_free_times`): share one across runs of the same route; without one this
+    run's twin is simulated for this call alone."""
+    cfg = config or controller_config(scenario)
+    solver = solver or MpcSolver.load(
+        scenario.profile, weights=cfg.weights or None, backend=backend
+    )
+    solver.reset()
+    ctrl = Controller.for_route(scenario.route, scenario.profile, solver, cfg)
+    plant = Plant(
+        scenario.profile, np.array(scenario.start_state), np.array(scenario.current_enu_m_s)
+    )
+    history = History()
+    estimator = CurrentEstimator(scenario.profile) if estimate_current else None
+    current_param = np.zeros(2)
+    current_true = np.array(scenario.current_enu_m_s)
+    period = cfg.control_period_s
+    steps = int(round(scenario.duration_s / period))
+    reached, t_goal = False, None
+    for k in range(steps):
+        t = k * period
+        plan = ctrl.step(plant.state, t, vessels_at(scenario, t), current_param)
+        ctrl.prepare()
+        state = plant.step(plan.thrust_n, period)
+        t_next = (k + 1) * period
+        if estimator is not None:
+            est = estimator.update(ground_measurement(t_next, state, current_true), plan.thrust_n)
+            if est.valid:
+                current_param = np.asarray(est.current_enu_m_s, dtype=float)
+        cross = ctrl.guidance.progress(state[0], state[1]).cross_track_m
+        obs_xy = np.array([o.position_at(t_next) for o in scenario.obstacles]).reshape(-1, 2)
+        history.add(
+            t_next,
+            state,
+            plan.thrust_n,
+            plan.solve_ms,
+            plan.status,
+            plan.iterations,
+            cross,
+            obs_xy,
+            plan.fallback_to_ipopt,
+        )
+        # A closed route (a figure of eight) starts at its goal: arrival also needs the
+        # progress along the route to be complete.
+        route_done = ctrl.guidance.progress(state[0], state[1]).remaining_m <= cfg.arrival_radius_m
+        if route_done and within_goal(scenario, state) and ctrl.at_rest(state, current_true):
+            reached, t_goal = True, t_next
+            break
+    extra: dict[str, Any] = {"solver": solver.backend}
+    if estimator is not None:
+        extra["current_estimate_enu_m_s"] = [round(float(c), 4) for c in current_param]
+        extra["current_estimate_error_m_s"] = round(
+            float(np.hypot(*(current_param - current_true))), 4
+        )
+    result = result_json(
+        scenario, history, "simulate", reached, t_goal, extra, traffic_free or traffic_free_times()
+    )
+    return SimulationRun(scenario, history, result)
+
+
+def _twin_result(scenario: Scenario, backend: str) -> dict[str, Any]:
+    return simulate(scenario, backend=backend).result
+
+
+def traffic_free_times(max_entries: int = 64) -> TrafficFreeTimes:
+    """A memo of traffic-free twin runs that simulates each twin when first asked."""
+    return TrafficFreeTimes(_twin_result, max_entries)

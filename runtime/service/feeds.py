@@ -1,0 +1,203 @@
+"""What the loop reads besides the own ship's state, each kept off the loop's thread or
+cheap enough for it: the vehicle's mission, AIS traffic as tracks, the water current."""
+
+from __future__ import annotations
+
+import logging
+import math
+import threading
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import numpy as np
+
+from seadrone.firmware_bridge.mavlink.codec import Message
+from seadrone.firmware_bridge.mavlink.link import Link, LinkError
+from seadrone.firmware_bridge.mavlink.mission import MissionClient, MissionItem, MissionSettings
+from seadrone.firmware_bridge.mavlink.telemetry import Telemetry, VesselState
+from seadrone.firmware_bridge.vessel.profile import VesselProfile
+from seadrone.runtime.control.controller import Vessel
+from seadrone.runtime.control.estimator import CurrentEstimator, EstimatorConfig, NavMeasurement
+from seadrone.runtime.control.tracks import EnuObservation, Tracker, TrackerConfig
+from seadrone.runtime.service.config import CurrentConfig, RuntimeConfig
+from seadrone.runtime.service.log import emit
+
+# --- missions from the vehicle ----------------------------------------------------------------
+
+
+class MissionFeed:
+    """Keeps the vehicle's mission: downloads in its own thread (never in the loop).
+
+    ``snapshot()`` -> ``(version, items)``: version 0 until the first download, then +1 for
+    every download whose items differ from the previous one.
+    """
+
+    def __init__(self, link: Link, config: RuntimeConfig) -> None:
+        m = config.mission
+        self.link = link
+        self.poll_period_s = m.poll_period_s
+        self.client = MissionClient(link, MissionSettings(m.item_timeout_s, m.retries))
+        self._lock = threading.Lock()
+        self._items: tuple[MissionItem, ...] = ()
+        self._version = 0
+        self._stop = threading.Event()
+        self._poke = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._remove_listener: Callable[[], None] | None = None
+        self.downloads = 0
+        self.failures = 0
+
+    def snapshot(self) -> tuple[int, tuple[MissionItem, ...]]:
+        with self._lock:
+            return self._version, self._items
+
+    def start(self) -> MissionFeed:
+        self._remove_listener = self.link.add_listener(self._on_message)
+        self._thread = threading.Thread(target=self._run, name="mission-feed", daemon=True)
+        self._thread.start()
+        return self
+
+    def stop(self) -> None:
+        self._stop.set()
+        self._poke.set()
+        if self._remove_listener is not None:
+            self._remove_listener()
+        if self._thread is not None:
+            self._thread.join(timeout=5.0)
+            self._thread = None
+
+    def _on_message(self, msg: Message, _received_s: float) -> None:
+        # A ground station's upload ends with the vehicle's MISSION_ACK to it: look now.
+        if (
+            msg.get_type() == "MISSION_ACK"
+            and msg.target_system != self.link.settings.source_system
+        ):
+            self._poke.set()
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            if not self.link.vehicle().alive:
+                self._stop.wait(0.2)
+                continue
+            self._poke.clear()
+            try:
+                items = tuple(self.client.download())
+            except (LinkError, OSError) as e:
+                self.failures += 1
+                emit(logging.WARNING, "mission", f"mission download failed: {e}", ok=False)
+                self._stop.wait(1.0)
+                continue
+            self.downloads += 1
+            with self._lock:
+                changed = self._version == 0 or items != self._items
+                if changed:
+                    self._items = items
+                    self._version += 1
+                version = self._version
+            if changed:
+                emit(
+                    logging.INFO,
+                    "mission",
+                    f"vehicle mission v{version}: {len(items)} items",
+                    ok=True,
+                    version=version,
+                    items=len(items),
+                )
+            self._poke.wait(self.poll_period_s)
+
+
+# --- obstacles -------------------------------------------------------------------------
+
+
+class Traffic:
+    """AIS contacts (``Telemetry.traffic``) → :class:`Tracker` → controller :class:`Vessel`s."""
+
+    def __init__(self, telemetry: Telemetry, max_age_s: float) -> None:
+        self.telemetry = telemetry
+        self.max_age_s = max_age_s
+        self.tracker = Tracker(TrackerConfig(max_age_s=max_age_s))
+        self._ingested_s: dict[int, float] = {}
+
+    def vessels(self, now_s: float, own_xy: tuple[float, float], slots: int) -> list[Vessel]:
+        for c in self.telemetry.traffic(now_s, self.max_age_s):
+            if self._ingested_s.get(c.mmsi, -math.inf) >= c.received_s:
+                continue  # the same report again: fold each one in once
+            self._ingested_s[c.mmsi] = c.received_s
+            vx, vy = c.speed_m_s * math.cos(c.yaw_rad), c.speed_m_s * math.sin(c.yaw_rad)
+            self.tracker.ingest(
+                EnuObservation(c.mmsi, c.received_s, c.x_m, c.y_m, vx, vy, c.radius_m, "ais")
+            )
+        for gone in self.tracker.expire(now_s):
+            self._ingested_s.pop(int(gone), None)
+        tracks = self.tracker.tracks(now_s, own_xy, order="distance")[:slots]
+        # The MMSI goes along so the COLREG planner keeps each vessel's role by identity.
+        return [Vessel(t.x_m, t.y_m, t.vx_m_s, t.vy_m_s, t.radius_m, id=t.id) for t in tracks]
+
+
+class CurrentFeed:
+    """The water current for the MPC (``[current]``): the on-line estimate once it is valid,
+    the configured prior before that or without estimation.
+
+    The estimator takes each position fix once, with the thrust that was on the wire since
+    the previous one (zero while neutral), as ``runtime/estimator.py`` asks."""
+
+    def __init__(self, config: CurrentConfig, profile: VesselProfile) -> None:
+        self.prior_enu_m_s = np.asarray(config.prior_enu_m_s, dtype=float)
+        self.estimator = (
+            CurrentEstimator(profile, EstimatorConfig(initial_current_m_s=config.prior_enu_m_s))
+            if config.estimate
+            else None
+        )
+        self.valid = False
+        self._fix_s = -math.inf
+        self._thrust_n = np.zeros(2)
+
+    def applied(self, thrust_n: Sequence[float] | np.ndarray) -> None:
+        self._thrust_n = np.asarray(thrust_n, dtype=float).copy()
+
+    def update(
+        self,
+        state: VesselState,
+        xy_m: tuple[float, float],
+        ground_enu_m_s: np.ndarray,
+        fix_s: float,
+    ) -> np.ndarray:
+        if self.estimator is None:
+            return self.prior_enu_m_s
+        if fix_s > self._fix_s:
+            self._fix_s = fix_s
+            m = NavMeasurement(
+                fix_s,
+                xy_m[0],
+                xy_m[1],
+                state.yaw_rad,
+                state.r_rad_s,
+                float(ground_enu_m_s[0]),
+                float(ground_enu_m_s[1]),
+            )
+            est = self.estimator.update(m, self._thrust_n)
+            if est.valid != self.valid:
+                emit(
+                    logging.INFO,
+                    "current",
+                    "current estimate valid" if est.valid else "current estimate not valid",
+                    current_enu_m_s=[round(c, 3) for c in est.current_enu_m_s],
+                    sigma_m_s=round(est.current_sigma_m_s, 4),
+                )
+            self.valid = est.valid
+        last = self.estimator.estimate
+        if self.valid and last is not None:
+            return np.asarray(last.current_enu_m_s, dtype=float)
+        return self.prior_enu_m_s
+
+    def summary(self) -> dict[str, Any]:
+        est = self.estimator.estimate if self.estimator is not None else None
+        return {
+            "estimated": self.estimator is not None,
+            "valid": self.valid,
+            "enu_m_s": (
+                [round(c, 4) for c in est.current_enu_m_s]
+                if est is not None and self.valid
+                else [round(float(c), 4) for c in self.prior_enu_m_s]
+            ),
+        }

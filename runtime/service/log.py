@@ -1,0 +1,108 @@
+"""The runtime's structured log: one JSON object per line, through :mod:`logging`.
+
+``emit(level, event, msg, **fields)`` logs one event; :func:`structured_logging` installs
+the JSON-lines handlers (stderr, and a file) for the duration of a run.
+"""
+
+from __future__ import annotations
+
+import enum
+import json
+import logging
+import math
+import sys
+from collections.abc import Iterator
+from contextlib import contextmanager
+from datetime import UTC, datetime
+from typing import Any
+
+import numpy as np
+
+log = logging.getLogger("seadrone.runtime")
+
+# --- structured log ---------------------------------------------------------------------
+
+
+def jsonable(value: Any) -> Any:
+    """JSON-safe copy: NaN/inf become null (a log line must stay valid JSON)."""
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, np.floating | np.integer):
+        return jsonable(value.item())
+    if isinstance(value, np.ndarray):
+        return [jsonable(v) for v in value.tolist()]
+    if isinstance(value, dict):
+        return {str(k): jsonable(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [jsonable(v) for v in value]
+    if isinstance(value, enum.Enum):
+        return value.name.lower()
+    return value
+
+
+class JsonLinesFormatter(logging.Formatter):
+    """One JSON object per record: time, level, logger, event, msg, and the event's fields.
+
+    Records from other modules (the bridge's plain messages) get ``"event": "log"``.
+    """
+
+    def format(self, record: logging.LogRecord) -> str:
+        out: dict[str, Any] = {
+            "time": datetime.fromtimestamp(record.created, UTC).isoformat(timespec="milliseconds"),
+            "level": record.levelname.lower(),
+            "logger": record.name,
+            "event": getattr(record, "event", "log"),
+            "msg": record.getMessage(),
+        }
+        fields = getattr(record, "fields", None)
+        if isinstance(fields, dict):
+            out.update(jsonable(fields))
+        if record.exc_info:
+            out["exception"] = self.formatException(record.exc_info)
+        return json.dumps(out, separators=(",", ":"))
+
+
+def emit(level: int, event: str, msg: str = "", **fields: Any) -> None:
+    """Log one structured event (``fields`` become top-level keys of the JSON line)."""
+    if log.isEnabledFor(level):
+        log.log(level, msg or event, extra={"event": event, "fields": fields})
+
+
+@contextmanager
+def structured_logging(
+    path: str | None, file_level: str, stderr_level: str
+) -> Iterator[list[logging.Handler]]:
+    """Install JSON-lines handlers on the root logger for the duration of a run."""
+    root = logging.getLogger()
+    formatter = JsonLinesFormatter()
+    handlers: list[logging.Handler] = []
+    stderr = logging.StreamHandler(sys.stderr)
+    stderr.setLevel(stderr_level.upper())
+    handlers.append(stderr)
+    if path:
+        f = logging.FileHandler(path, encoding="utf-8")
+        f.setLevel(file_level.upper())
+        handlers.append(f)
+    for h in handlers:
+        h.setFormatter(formatter)
+        root.addHandler(h)
+    old_level = root.level
+    root.setLevel(min(h.level for h in handlers))
+    try:
+        yield handlers
+    finally:
+        for h in handlers:
+            root.removeHandler(h)
+            h.close()
+        root.setLevel(old_level)
+
+
+def percentiles_ms(values: list[float]) -> dict[str, float]:
+    if not values:
+        return {"median": 0.0, "p99": 0.0, "max": 0.0}
+    a = np.asarray(values)
+    return {
+        "median": round(float(np.median(a)), 3),
+        "p99": round(float(np.percentile(a, 99)), 3),
+        "max": round(float(a.max()), 3),
+    }

@@ -1,0 +1,766 @@
+"""The Pi's control loop (``seadrone run --config CONFIG.toml``): telemetry → MPC → thrusters.
+
+::
+
+    every control period (10 Hz), released on a fixed monotonic grid t0 + k·P:
+        state   = telemetry.state(now)                 # GLOBAL_POSITION_INT + ATTITUDE → ENU
+        vessels = traffic.vessels(now, state)          # AIS_VESSEL → Tracker → Vessel
+        plan    = controller.step(state, t, vessels)   # guidance + planner + generated MPC
+        commander.send_thrust(plan.thrust_n)           # guard() → RC_CHANNELS_OVERRIDE
+
+Anything that is not a fresh, armed, MANUAL, solved step sends neutral thrust instead, with
+the reason logged once when it changes (``NeutralReason``): stale telemetry (older than
+``[safety] max_telemetry_age_s``), ``fallback_neutral`` from the solver, disarmed, wrong mode,
+link lost, shutdown. A ``fallback_shifted`` plan is still sent (it is the last good plan,
+shifted in time) and logged as a solver fallback.
+
+Timing. Step k is released at ``t0 + k·P`` and must have put its override on the wire by
+``t0 + (k+1)·P``; a step that ends later is a *deadline miss*, and the loop then skips to the
+next grid point in the future (it never bursts to catch up, and never drifts: the grid is
+fixed on ``time.monotonic()``). *Latency* is the time from the arrival of the
+``GLOBAL_POSITION_INT`` the step used (the link thread's receive stamp) to the write of the
+override it produced.
+
+Threads: the link's I/O thread (decode, heartbeats, listeners), a :class:`VehicleSession`
+thread (message rates, parameter check and, with ``--sim-arm`` only, arming and MANUAL
+after each (re)connection: these wait for COMMAND_ACKs and must not stall the loop), and the
+loop in the main thread, where SIGINT/SIGTERM set the stop event.
+
+Missions (``[mission] source``). ``local``: the config's points. ``plan``: a QGroundControl
+``.plan`` read at start. ``vehicle``: a :class:`MissionFeed` thread downloads the control
+unit's mission (MISSION_REQUEST_LIST → COUNT → REQUEST_INT per item → ACK) once the vehicle
+is there and then every ``poll_period_s``, at once too when a MISSION_ACK from the vehicle
+to someone else (a ground station finishing an upload) is seen; a mission whose items
+differ from the last one is a new version, and the loop then rebuilds the route from where
+the boat is. Until there is a mission with a waypoint, neutral thrust goes out (reason
+``link_lost``, detail "no mission"). With ``vehicle``, progress goes back on the link:
+MISSION_CURRENT (the target item, on change and at 1 Hz) and MISSION_ITEM_REACHED for every
+item in order (a waypoint when the boat is within its acceptance radius or has passed it
+along the route; other items when the leg after them starts). Events: ``mission``,
+``mission_item``.
+
+Logging: JSON lines through :mod:`logging` (:class:`JsonLinesFormatter`). One ``step`` record
+per period at DEBUG, events at INFO/WARNING (``start``, ``link``, ``vehicle``,
+``vehicle_setup``, ``sim_arm``, ``engaged``, ``neutral``, ``resumed``, ``solver``,
+``deadline_miss``, ``goal``, ``shutdown``, ``summary``). The MAVLink ``.tlog`` is the link's
+(``[link] tlog_path``).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import signal
+import threading
+import time
+from collections import Counter, deque
+from dataclasses import dataclass, field
+from pathlib import Path
+from types import FrameType
+from typing import Any
+
+import numpy as np
+
+from seadrone.firmware_bridge.mavlink.actuators import GuardedPwm, NeutralReason, ThrustCommander
+from seadrone.firmware_bridge.mavlink.link import Link, LinkDownError, VehicleStatus
+from seadrone.firmware_bridge.mavlink.mission import (
+    MissionItem,
+    MissionProgress,
+    MissionRoute,
+    mission_route,
+)
+from seadrone.firmware_bridge.mavlink.telemetry import (
+    StaleTelemetry,
+    Telemetry,
+    TelemetrySettings,
+    VesselState,
+)
+from seadrone.firmware_bridge.vessel.frames import (
+    body_velocity_from_ground,
+    ground_velocity_from_body,
+)
+from seadrone.firmware_bridge.vessel.settings import write_json_atomic
+from seadrone.runtime.control.controller import Controller
+from seadrone.runtime.control.route import Route, StartState, Waypoint, within_goal
+from seadrone.runtime.control.solver import STATUS_FALLBACK_NEUTRAL, STATUS_SOLVED, MpcSolver, Plan
+from seadrone.runtime.control.state_filter import PositionFilter
+from seadrone.runtime.service.config import RuntimeConfig
+from seadrone.runtime.service.feeds import CurrentFeed, MissionFeed, Traffic
+from seadrone.runtime.service.log import emit, jsonable, percentiles_ms, structured_logging
+from seadrone.runtime.service.notifier import ServiceNotifier
+from seadrone.runtime.service.session import VehicleSession
+
+log = logging.getLogger(__name__)
+
+EXIT_OK = 0
+_GPI = "GLOBAL_POSITION_INT"
+#: Percentiles are over the most recent steps (10 Hz × 200 000 ≈ 5.5 h); counts are totals.
+_SAMPLES_KEPT = 200_000
+#: A gap in control longer than this restarts the solver cold: its warm start no longer fits.
+_REENGAGE_RESET_S = 1.0
+#: After the last neutral on shutdown, let the vehicle apply it before the channels go back.
+_RELEASE_DELAY_S = 0.1
+
+
+@dataclass
+class _ActiveMission:
+    """The route being flown for a vehicle/plan mission and how far along it is."""
+
+    version: int
+    route: MissionRoute
+    cum_m: list[float]  # arc length from the start to each waypoint
+    progress: MissionProgress | None  # None: nothing reported (plan files)
+    target: int = 0
+
+
+# --- the loop ----------------------------------------------------------------------------
+
+
+@dataclass
+class LoopStats:
+    steps: int = 0
+    engaged_steps: int = 0
+    deadline_misses: int = 0
+    overruns: int = 0
+    skipped_periods: int = 0
+    solver_fallbacks: int = 0
+    step_errors: int = 0
+    link_down_steps: int = 0
+    neutral_steps: Counter[str] = field(default_factory=Counter)
+    latency_ms: deque[float] = field(default_factory=lambda: deque(maxlen=_SAMPLES_KEPT))
+    solve_ms: deque[float] = field(default_factory=lambda: deque(maxlen=_SAMPLES_KEPT))
+    release_late_ms: deque[float] = field(default_factory=lambda: deque(maxlen=_SAMPLES_KEPT))
+    step_ms: deque[float] = field(default_factory=lambda: deque(maxlen=_SAMPLES_KEPT))
+
+
+class ControlLoop:
+    """The fixed-rate loop. ``run(stop)`` until the event is set; ``shutdown(reason)`` after.
+
+    The route is built when control first engages (fresh state, vehicle armed and in the
+    configured mode), from where the boat is then.
+    """
+
+    def __init__(
+        self,
+        config: RuntimeConfig,
+        solver: MpcSolver,
+        link: Link,
+        telemetry: Telemetry,
+        session: VehicleSession,
+        notifier: ServiceNotifier | None = None,
+        mission_feed: MissionFeed | None = None,
+    ) -> None:
+        self.config = config
+        self.mission_feed = mission_feed
+        self.active_mission: _ActiveMission | None = None
+        self._route_cache: tuple[int, MissionRoute] | None = None
+        self.missions_flown = 0
+        self.solver = solver
+        self.link = link
+        self.telemetry = telemetry
+        self.session = session
+        self.notifier = notifier or ServiceNotifier()
+        self.commander = ThrustCommander(
+            link,
+            config.vehicle.profile,
+            config.link.vehicle_system,
+            config.link.vehicle_component,
+        )
+        self.traffic = Traffic(telemetry, config.safety.ais_max_age_s)
+        self.position_filter = PositionFilter(config.filter)
+        self.current = CurrentFeed(config.current, config.vehicle.profile)
+        self.period_s = config.controller.control_period_s
+        self.stats = LoopStats()
+        self.controller: Controller | None = None
+        self.route: Route | None = None
+        self._t0_s = 0.0
+        self._last_engaged_s = -math.inf
+        self._neutral: NeutralReason | None = None
+        self._neutral_detail = ""
+        self._solver_status = STATUS_SOLVED
+        self._link_up: bool | None = None
+        self._vehicle_alive: bool | None = None
+        self._at_goal = False
+        self._step_fix_s: float | None = None
+        self._fix_waits_s: deque[float] = deque(maxlen=5)
+
+    # --- schedule ----------------------------------------------------------------------
+
+    def run(self, stop: threading.Event) -> LoopStats:
+        period = self.period_s
+        deadline_s = self.config.loop.deadline_s or period
+        self._t0_s = time.monotonic()
+        grid_s = self._t0_s  # release k is at grid_s + k * period
+        k = 0
+        self.notifier.ready(f"running at {1.0 / period:g} Hz")
+        while not stop.is_set():
+            release_s = grid_s + k * period
+            wait_s = release_s - time.monotonic()
+            if wait_s > 0.0 and stop.wait(wait_s):
+                break
+            start_s = time.monotonic()
+            self._step_fix_s = None
+            self._step(start_s, start_s - release_s)
+            end_s = time.monotonic()
+            self.stats.step_ms.append((end_s - start_s) * 1e3)
+            self.notifier.watchdog(end_s)
+            if end_s > release_s + deadline_s:
+                self.stats.deadline_misses += 1
+                emit(
+                    logging.WARNING,
+                    "deadline_miss",
+                    "control step missed its deadline",
+                    step=k,
+                    late_ms=round((end_s - release_s - deadline_s) * 1e3, 3),
+                    deadline_ms=round(deadline_s * 1e3, 3),
+                )
+            if end_s > release_s + period:
+                # Overran its period: rejoin the grid at the next future point (no burst of
+                # catch-up steps, no drift).
+                next_k = int(math.floor((end_s - grid_s) / period)) + 1
+                self.stats.overruns += 1
+                self.stats.skipped_periods += next_k - k - 1
+                k = next_k
+            else:
+                k += 1
+            grid_s += self._phase_correction_s(release_s)
+        return self.stats
+
+    def _phase_correction_s(self, release_s: float) -> float:
+        """How far to move the grid so that releases fall just after a position fix arrives.
+
+        The period never changes; the phase is slewed by at most ``phase_slew_ms`` per step
+        towards ``fix + phase_offset_ms`` (the shorter way round), using the median of the
+        last few fix-to-release delays so that one late frame does not move it. Without this
+        a fix waits a random fraction of a period (up to 100 ms) before it is used.
+        """
+        cfg = self.config.loop
+        if not cfg.align_to_telemetry or self._step_fix_s is None:
+            return 0.0
+        period = self.period_s
+        waited_s = release_s - self._step_fix_s
+        if not 0.0 <= waited_s < 2.0 * period:
+            return 0.0  # an old fix (telemetry gap): nothing to align to
+        self._fix_waits_s.append(waited_s)
+        if len(self._fix_waits_s) < self._fix_waits_s.maxlen:  # type: ignore[operator]
+            return 0.0
+        waited = float(np.median(self._fix_waits_s))
+        error_s = math.remainder(cfg.phase_offset_ms * 1e-3 - waited, period)
+        if abs(error_s) <= cfg.phase_deadband_ms * 1e-3:
+            return 0.0
+        slew_s = cfg.phase_slew_ms * 1e-3
+        self._fix_waits_s.clear()  # measure afresh after each move
+        return max(-slew_s, min(slew_s, error_s))
+
+    # --- one step -----------------------------------------------------------------------
+
+    def _step(self, now_s: float, late_s: float) -> None:
+        self.stats.steps += 1
+        self.stats.release_late_ms.append(late_s * 1e3)
+        record: dict[str, Any] = {"step": self.stats.steps, "t_s": round(now_s - self._t0_s, 3)}
+        record["late_ms"] = round(late_s * 1e3, 3)
+        try:
+            self._watch_link(now_s)
+            self._control(now_s, record)
+        except LinkDownError:
+            # The transport is gone (device unplugged, pty closed): nothing can be sent; the
+            # link reopens it by itself and the vehicle's override timeout stops the boat.
+            self.stats.link_down_steps += 1
+            record["link_down"] = True
+        except Exception as e:  # never let one bad step end the loop with thrust applied
+            self.stats.step_errors += 1
+            log.exception("control step failed", extra={"event": "step_error", "fields": {}})
+            self._send_neutral(NeutralReason.SOLVER_FAILURE, f"step error: {e}", record)
+        emit(logging.DEBUG, "step", **record)
+
+    def _watch_link(self, now_s: float) -> None:
+        up = self.link.connected
+        if up != self._link_up:
+            s = self.link.stats()
+            if self._link_up is not None or not up:
+                emit(
+                    logging.INFO if up else logging.WARNING,
+                    "link",
+                    "link up" if up else "link down",
+                    up=up,
+                    transport_opens=s.transport_opens,
+                    transport_losses=s.transport_losses,
+                    detail=s.last_error,
+                )
+            self._link_up = up
+        alive = self.link.vehicle(now_s).alive
+        if alive != self._vehicle_alive:
+            if self._vehicle_alive is not None or alive:
+                emit(
+                    logging.INFO if alive else logging.WARNING,
+                    "vehicle",
+                    "vehicle found" if alive else "vehicle lost",
+                    alive=alive,
+                    vehicle_losses=self.link.stats().vehicle_losses,
+                )
+            self._vehicle_alive = alive
+
+    def _gate(self, vehicle: VehicleStatus) -> tuple[NeutralReason, str] | None:
+        if not self.link.connected:
+            raise LinkDownError("transport closed")
+        if not vehicle.alive:
+            return NeutralReason.LINK_LOST, f"no heartbeat for {vehicle.heartbeat_age_s:.1f} s"
+        if not self.session.ready.is_set():
+            return NeutralReason.LINK_LOST, "vehicle set-up in progress"
+        if not vehicle.armed:
+            return NeutralReason.DISARMED, "vehicle disarmed"
+        if vehicle.custom_mode != self.config.vehicle.custom_mode:
+            return (
+                NeutralReason.WRONG_MODE,
+                f"mode {vehicle.custom_mode}, need {self.config.vehicle.mode_name}",
+            )
+        return None
+
+    def _control(self, now_s: float, record: dict[str, Any]) -> None:
+        vehicle = self.link.vehicle(now_s)
+        gate = self._gate(vehicle)
+        if gate is not None:
+            self._send_neutral(*gate, record)
+            return
+        try:
+            state = self.telemetry.state(now_s)
+        except StaleTelemetry as e:
+            self._send_neutral(NeutralReason.STALE_TELEMETRY, str(e), record)
+            return
+        if self._mission_unavailable(record):
+            return
+        controller = self._engage(state, now_s)
+        x = state.as_array()
+        raw_xy = (float(x[0]), float(x[1]))
+        fix_s = self._position_received_s(state, now_s)
+        self._step_fix_s = fix_s
+        ground_enu_m_s = ground_velocity_from_body(x[3], x[4], x[2])
+        current_enu_m_s = self.current.update(state, raw_xy, ground_enu_m_s, fix_s)
+        x[0], x[1] = self.position_filter.update(x[0], x[1], ground_enu_m_s, fix_s, now_s)
+        # The MPC's u, v are through the water: over ground less the current.
+        x[3], x[4] = body_velocity_from_ground(ground_enu_m_s, x[2], current_enu_m_s)
+        vessels = self.traffic.vessels(now_s, (state.x_m, state.y_m), self.solver.slots)
+        plan = controller.step(x, now_s - self._t0_s, vessels, current_enu_m_s)
+        self._note_solver(plan)
+        self.stats.solve_ms.append(plan.solve_ms)
+        record.update(
+            state=[round(float(v), 4) for v in x],
+            fix_xy=[round(v, 3) for v in raw_xy],
+            current_enu_m_s=[round(float(c), 3) for c in current_enu_m_s],
+            status=plan.status,
+            iterations=plan.iterations,
+            ipopt_fallback=plan.fallback_to_ipopt,
+            solve_ms=round(plan.solve_ms, 3),
+            vessels=len(vessels),
+        )
+        if plan.status == STATUS_FALLBACK_NEUTRAL:
+            pwm = self._send_neutral(NeutralReason.SOLVER_FAILURE, plan.reason, record)
+        else:
+            pwm = self.commander.send_thrust(
+                float(plan.thrust_n[0]), float(plan.thrust_n[1]), gate=vehicle
+            )
+            self._note_neutral(pwm.reason, pwm.detail)
+            record["thrust_n"] = [round(float(v), 2) for v in plan.thrust_n]
+            if not pwm.neutral:
+                self.current.applied(plan.thrust_n)
+        sent_s = time.monotonic()
+        # The command is out: the real-time-iteration backend linearises for the next step
+        # now, off the latency path (a no-op for the other backends).
+        controller.prepare()
+        self.stats.engaged_steps += 1
+        latency_ms = (sent_s - fix_s) * 1e3
+        self.stats.latency_ms.append(latency_ms)
+        record.update(pwm_us=[pwm.port_us, pwm.starboard_us], latency_ms=round(latency_ms, 3))
+        # Path errors, for the log (after the command: off the latency path). The along-track
+        # position is the boat's own projection, which the reference starts from.
+        prog = controller.guidance.progress(float(x[0]), float(x[1]))
+        record.update(
+            cross_track_m=round(prog.cross_track_m, 3),
+            along_m=round(prog.along_m, 2),
+            remaining_m=round(prog.remaining_m, 2),
+        )
+        self._note_goal(controller, x)
+        self._note_mission(controller, x, now_s)
+
+    def _position_received_s(self, state: VesselState, now_s: float) -> float:
+        age_s = self.telemetry.age_s(_GPI, now_s)
+        return now_s - age_s if math.isfinite(age_s) else state.received_s
+
+    # --- missions as items (vehicle, plan) ------------------------------------------------
+
+    def _mission_items(self) -> tuple[int, tuple[MissionItem, ...]] | None:
+        """(version, items) for item missions; None for a local mission."""
+        m = self.config.mission
+        if m.source == "plan":
+            return 1, m.plan_items
+        if m.source == "vehicle" and self.mission_feed is not None:
+            return self.mission_feed.snapshot()
+        return None
+
+    def _route(self, version: int, items: tuple[MissionItem, ...]) -> MissionRoute:
+        """The items as a route at the telemetry's origin (cached per version)."""
+        cached = self._route_cache
+        if cached is not None and cached[0] == version:
+            return cached[1]
+        origin = self.telemetry.origin
+        assert origin is not None  # a fresh state implies an origin
+        m = self.config.mission
+        route = mission_route(items, origin, m.skip_home, m.acceptance_radius_m)
+        self._route_cache = (version, route)
+        return route
+
+    def _mission_unavailable(self, record: dict[str, Any]) -> bool:
+        """True (neutral sent) while an item mission has no waypoint to fly; a new version
+        drops the current route so that :meth:`_engage` builds it from here."""
+        got = self._mission_items()
+        if got is None:
+            return False
+        version, items = got
+        active = self.active_mission
+        if active is not None and active.version != version:
+            emit(
+                logging.INFO,
+                "mission",
+                f"mission changed (v{active.version} -> v{version}): route restarts here",
+                version=version,
+            )
+            self.controller = None
+            self.active_mission = None
+        if version == 0:
+            self._send_neutral(NeutralReason.LINK_LOST, "no mission from the vehicle yet", record)
+            return True
+        if not self._route(version, items).waypoints:
+            self._send_neutral(NeutralReason.LINK_LOST, "no mission: no waypoint in it", record)
+            return True
+        return False
+
+    def _start_item_mission(self, start: StartState, now_s: float) -> Route:
+        got = self._mission_items()
+        assert got is not None
+        version, items = got
+        m = self.config.mission
+        route = self._route(version, items)
+        waypoints = [Waypoint(w.x_m, w.y_m, w.speed_m_s) for w in route.waypoints]
+        cum, prev, total = [], (start[0], start[1]), 0.0
+        for w in route.waypoints:
+            total += math.hypot(w.x_m - prev[0], w.y_m - prev[1])
+            cum.append(total)
+            prev = (w.x_m, w.y_m)
+        progress = MissionProgress(self.link, route) if m.source == "vehicle" else None
+        self.active_mission = _ActiveMission(version, route, cum, progress)
+        self.missions_flown += 1
+        if progress is not None:
+            progress.start(now_s)
+        emit(
+            logging.INFO,
+            "mission",
+            f"flying {m.source} mission v{version}: {len(route.waypoints)} waypoints",
+            version=version,
+            source=m.source,
+            waypoints=[w.seq for w in route.waypoints],
+            ignored=list(route.ignored),
+        )
+        return self.config.route(start, waypoints)
+
+    def _note_mission(self, controller: Controller, x: np.ndarray, now_s: float) -> None:
+        a = self.active_mission
+        if a is None:
+            return
+        wps = a.route.waypoints
+        reached = a.target - 1
+        along_m = controller.guidance.progress(float(x[0]), float(x[1])).along_m
+        for i in range(a.target, len(wps)):
+            w = wps[i]
+            near = math.hypot(float(x[0]) - w.x_m, float(x[1]) - w.y_m) <= w.acceptance_radius_m
+            passed = i < len(wps) - 1 and along_m >= a.cum_m[i] - w.acceptance_radius_m
+            if near or passed:
+                reached = i
+        if reached >= a.target:
+            for i in range(a.target, reached + 1):
+                emit(logging.INFO, "mission_item", "waypoint reached", seq=wps[i].seq, index=i)
+            a.target = reached + 1
+            if a.progress is not None:
+                a.progress.waypoint_reached(reached, now_s)
+        if a.progress is not None:
+            a.progress.tick(now_s)
+
+    def _engage(self, state: VesselState, now_s: float) -> Controller:
+        if self.controller is None:
+            origin = self.telemetry.origin
+            assert origin is not None  # a fresh state implies an origin
+            start: StartState = (
+                state.x_m,
+                state.y_m,
+                state.yaw_rad,
+                state.u_m_s,
+                state.v_m_s,
+                state.r_rad_s,
+            )
+            if self._mission_items() is not None:
+                self.route = self._start_item_mission(start, now_s)
+            else:
+                self.route = self.config.mission_route(start, origin)
+            self.solver.reset()
+            self.controller = Controller.for_route(
+                self.route, self.config.vehicle.profile, self.solver, self.config.controller
+            )
+            emit(
+                logging.INFO,
+                "engaged",
+                "control engaged: route built from the current position",
+                start=[round(v, 3) for v in start],
+                route=[[w.x_m, w.y_m] for w in self.route.waypoints],
+                origin=[origin.latitude_deg, origin.longitude_deg],
+            )
+        elif now_s - self._last_engaged_s > _REENGAGE_RESET_S:
+            # Back after a pause: keep the route's progress, restart the solver cold (its
+            # warm start and the previous thrust describe a boat that has since drifted).
+            c = self.controller
+            self.solver.reset()
+            self.controller = Controller(
+                c.solver, c.guidance, c.profile, c.config, c.min_separation_m
+            )
+            emit(
+                logging.INFO, "engaged", "control re-engaged", paused_s=now_s - self._last_engaged_s
+            )
+        self._last_engaged_s = now_s
+        return self.controller
+
+    # --- bookkeeping --------------------------------------------------------------------
+
+    def _send_neutral(
+        self, reason: NeutralReason, detail: str, record: dict[str, Any]
+    ) -> GuardedPwm:
+        pwm = self.commander.send_neutral(reason)
+        self.current.applied((0.0, 0.0))
+        self._note_neutral(reason, detail)
+        record.update(neutral=reason, detail=detail, pwm_us=[pwm.port_us, pwm.starboard_us])
+        return pwm
+
+    def _note_neutral(self, reason: NeutralReason | None, detail: str) -> None:
+        if reason is not None:
+            self.stats.neutral_steps[reason.name.lower()] += 1
+        if reason == self._neutral:
+            return
+        if reason is None:
+            emit(logging.INFO, "resumed", "thrust commands resumed", after=self._neutral)
+            self.notifier.status("controlling")
+        else:
+            emit(
+                logging.WARNING,
+                "neutral",
+                f"neutral thrust: {reason.value}",
+                reason=reason,
+                detail=detail,
+            )
+            self.notifier.status(f"neutral: {reason.value}")
+        self._neutral = reason
+        self._neutral_detail = detail
+
+    def _note_solver(self, plan: Plan) -> None:
+        if not plan.ok:
+            self.stats.solver_fallbacks += 1
+        if plan.status != self._solver_status:
+            emit(
+                logging.INFO if plan.ok else logging.WARNING,
+                "solver",
+                f"solver {plan.status}",
+                status=plan.status,
+                reason=plan.reason,
+                solve_ms=round(plan.solve_ms, 3),
+            )
+            self._solver_status = plan.status
+
+    def _note_goal(self, controller: Controller, x: np.ndarray) -> None:
+        assert self.route is not None
+        at_goal = within_goal(self.route, x) and controller.at_rest(x)
+        if at_goal != self._at_goal:
+            emit(
+                logging.INFO,
+                "goal",
+                "goal reached (as measured)" if at_goal else "left the goal",
+                reached=at_goal,
+                state=[round(float(v), 3) for v in x],
+            )
+            self._at_goal = at_goal
+
+    # --- shutdown --------------------------------------------------------------------------
+
+    def shutdown(self, reason: str) -> None:
+        """Neutral thrust, then hand channels 1 and 3 back to the radio; both logged."""
+        self.notifier.stopping(reason)
+        sent_neutral = released = False
+        try:
+            self.commander.send_neutral(NeutralReason.SHUTDOWN)
+            sent_neutral = True
+            time.sleep(_RELEASE_DELAY_S)
+            self.commander.release()
+            released = True
+        except LinkDownError as e:
+            emit(
+                logging.WARNING,
+                "shutdown",
+                f"link down at shutdown ({e}): the vehicle's RC_OVERRIDE_TIME stops the boat",
+            )
+        emit(
+            logging.INFO,
+            "shutdown",
+            f"shutdown: {reason}",
+            reason=reason,
+            neutral_sent=sent_neutral,
+            released=released,
+        )
+
+    def _mission_summary(self) -> dict[str, Any]:
+        a = self.active_mission
+        out: dict[str, Any] = {
+            "source": self.config.mission.source,
+            "routes_started": self.missions_flown,
+        }
+        if a is not None:
+            out.update(
+                version=a.version,
+                waypoints_reached=a.target,
+                waypoints=len(a.route.waypoints),
+                items_reported=list(a.progress.reached) if a.progress is not None else [],
+            )
+        if self.mission_feed is not None:
+            out.update(
+                downloads=self.mission_feed.downloads, download_failures=self.mission_feed.failures
+            )
+        return out
+
+    def summary(self, exit_reason: str) -> dict[str, Any]:
+        s = self.stats
+        ls = self.link.stats()
+        return {
+            "config": self.config.name,
+            "solver": self.solver.backend,
+            "exit_reason": exit_reason,
+            "steps": s.steps,
+            "engaged_steps": s.engaged_steps,
+            "deadline_misses": s.deadline_misses,
+            "deadline_s": self.config.loop.deadline_s or self.period_s,
+            "overruns": s.overruns,
+            "skipped_periods": s.skipped_periods,
+            "period_s": self.period_s,
+            "latency_ms": percentiles_ms(list(s.latency_ms)),
+            "solve_ms": percentiles_ms(list(s.solve_ms)),
+            "step_ms": percentiles_ms(list(s.step_ms)),
+            "release_late_ms": percentiles_ms(list(s.release_late_ms)),
+            "solver_failures": s.solver_fallbacks,
+            "step_errors": s.step_errors,
+            "neutral_steps": dict(s.neutral_steps),
+            "link_down_steps": s.link_down_steps,
+            "vehicle_setups": self.session.setups,
+            "mission": self._mission_summary(),
+            "current": self.current.summary(),
+            "link": {
+                "transport_opens": ls.transport_opens,
+                "transport_losses": ls.transport_losses,
+                "vehicle_losses": ls.vehicle_losses,
+                "frames_received": ls.frames_received,
+                "frames_sent": ls.frames_sent,
+                "bad_frames": ls.bad_frames,
+                "dropped_writes": ls.dropped_writes,
+            },
+        }
+
+
+# --- the process -------------------------------------------------------------------------
+
+
+@dataclass
+class _StopRequest:
+    event: threading.Event = field(default_factory=threading.Event)
+    reason: str = ""
+
+    def handler(self, signum: int, _frame: FrameType | None) -> None:
+        # Runs in the main thread between bytecodes: only record and wake the loop.
+        if not self.reason:
+            self.reason = signal.Signals(signum).name
+        self.event.set()
+
+
+def run_runtime(
+    config: RuntimeConfig,
+    sim_arm: bool = False,
+    summary_path: str | Path | None = None,
+    stop: threading.Event | None = None,
+) -> int:
+    """``seadrone run``: load the solver, open the link, run the loop until SIGINT/SIGTERM
+    (or ``stop``), then neutral, release, close. Returns the exit code (0 after a clean stop).
+
+    Raises ``SolverLoadError`` (the CLI's exit 3) before anything is sent.
+    """
+
+    request = _StopRequest(stop or threading.Event())
+    with structured_logging(config.log.path, config.log.file_level, config.log.stderr_level):
+        solver = MpcSolver.load(
+            config.vehicle.profile,
+            weights=config.controller.weights or None,
+            backend=config.solver.backend,
+        )
+        previous: dict[signal.Signals, Any] = {}
+        if threading.current_thread() is threading.main_thread():
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                previous[sig] = signal.signal(sig, request.handler)
+        link = Link(config.link)
+        s = config.safety
+        telemetry = Telemetry(
+            TelemetrySettings(
+                origin=config.origin,
+                max_position_age_s=s.max_telemetry_age_s,
+                max_attitude_age_s=s.max_telemetry_age_s,
+                max_local_age_s=s.max_telemetry_age_s,
+            )
+        )
+        link.add_listener(telemetry.update)
+        session = VehicleSession(link, config, sim_arm)
+        feed = MissionFeed(link, config) if config.mission.source == "vehicle" else None
+        loop = ControlLoop(config, solver, link, telemetry, session, mission_feed=feed)
+        emit(
+            logging.INFO,
+            "start",
+            "runtime started",
+            config=config.source,
+            endpoint=config.link.endpoint,
+            baud=config.link.baud,
+            profile=config.vehicle.profile.name,
+            solver=solver.backend,
+            sim_arm=sim_arm,
+            period_s=loop.period_s,
+            tlog=config.link.tlog_path,
+            sdnotify=loop.notifier.available,
+        )
+        try:
+            link.open()
+            session.start()
+            if feed is not None:
+                feed.start()
+            try:
+                loop.run(request.event)
+            except BaseException as e:
+                loop.shutdown(f"error: {e!r}")
+                raise
+            reason = request.reason or "stop requested"
+            loop.shutdown(reason)
+        finally:
+            if feed is not None:
+                feed.stop()
+            session.stop()
+            link.close()
+            for sig, old in previous.items():
+                signal.signal(sig, old)
+        summary = loop.summary(reason)
+        emit(logging.INFO, "summary", "run summary", **summary)
+        if summary_path:
+            write_json_atomic(summary_path, jsonable(summary))
+    return EXIT_OK
+
+
+__all__ = [
+    "ControlLoop",
+    "LoopStats",
+    "run_runtime",
+]
