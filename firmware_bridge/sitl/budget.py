@@ -6,7 +6,7 @@ strips trailing zero bytes, so sizes vary with content); "worst" is the full pay
 every extension field present. Budgets use the worst case. A UART at B baud with 8N1 framing
 moves B/10 bytes per second in each direction.
 
-Regenerate ``firmware_bridge/LINK_BUDGET.md`` with::
+Regenerate ``firmware_bridge/sitl/LINK_BUDGET.md`` with::
 
     .venv/bin/python -m seadrone.firmware_bridge.sitl.budget > firmware_bridge/LINK_BUDGET.md
 """

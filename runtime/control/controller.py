@@ -17,9 +17,10 @@ from typing import Any
 
 import numpy as np
 
+from seadrone.firmware_bridge.vessel.frames import ground_velocity_from_body
 from seadrone.firmware_bridge.vessel.profile import VesselProfile
 from seadrone.firmware_bridge.vessel.settings import Table
-from seadrone.runtime.control.colreg import ColregConfig, ColregPlanner, PlannerOutput
+from seadrone.runtime.control.colreg import ColregConfig, ColregPlanner
 from seadrone.runtime.control.deflection import PlannerConfig
 from seadrone.runtime.control.guidance import GuidanceConfig, RouteGuidance
 from seadrone.runtime.control.route import Route
@@ -100,8 +101,7 @@ class Vessel:
 
 @dataclass
 class Controller:
-    """Guidance -> COLREG planner -> MPC. ``colreg`` is built from the profile if not given;
-    ``last_planner`` is the planner's output of the latest step (roles, plan) for logs."""
+    """Guidance -> COLREG planner -> MPC. ``colreg`` is built from the profile if not given."""
 
     solver: MpcSolver
     guidance: RouteGuidance
@@ -111,7 +111,6 @@ class Controller:
     _thrust_prev: np.ndarray = field(default_factory=lambda: np.zeros(2))
     _last_t: float | None = None
     colreg: ColregPlanner | None = None
-    last_planner: PlannerOutput | None = None
 
     def __post_init__(self) -> None:
         if self.colreg is None:
@@ -153,11 +152,19 @@ class Controller:
         assert self.colreg is not None  # set in __post_init__
         # The planner runs with no vessels too: after an avoidance it brings the boat back.
         out = self.colreg.plan(state, t_s, ref, self.guidance, vessels, slots, self.solver.step_s)
-        self.last_planner = out
         ref = out.reference
         plan = self.solver.solve(state, ref, slots, self._thrust_prev, current_enu_m_s, elapsed)
         self._thrust_prev = plan.thrust_n.copy()
         return plan
+
+    def restart(self) -> None:
+        """Back after a pause: the solver starts cold and the previous thrust is forgotten
+        (both describe a boat that has since drifted), while the route's progress and the
+        COLREG planner's held roles and latched sides stay, which is what holding them is
+        for."""
+        self.solver.reset()
+        self._thrust_prev = np.zeros(2)
+        self._last_t = None
 
     def prepare(self) -> None:
         """After the command is out: let the solver prepare the next step (RTI only)."""
@@ -168,9 +175,9 @@ class Controller:
     ) -> bool:
         """Nearly still over ground (holding station in a current means moving through the
         water) and hardly turning."""
-        c, s = math.cos(state[2]), math.sin(state[2])
-        ve = state[3] * c - state[4] * s + current_enu_m_s[0]
-        vn = state[3] * s + state[4] * c + current_enu_m_s[1]
+        ve, vn = ground_velocity_from_body(
+            state[3], state[4], state[2], np.asarray(current_enu_m_s, dtype=float)
+        )
         return (
             math.hypot(ve, vn) <= self.config.rest_speed_m_s
             and abs(math.degrees(state[5])) <= self.config.rest_yaw_rate_deg_s

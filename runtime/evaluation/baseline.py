@@ -79,6 +79,7 @@ from seadrone.runtime.control.estimator import NavMeasurement
 from seadrone.runtime.control.guidance import GuidanceConfig, RouteGuidance
 from seadrone.runtime.evaluation.results import History, result_json
 from seadrone.runtime.evaluation.scenario import Scenario
+from seadrone.runtime.evaluation.simulate import ground_measurement
 
 
 @dataclass(frozen=True)
@@ -306,19 +307,8 @@ def _clip(value: float, limit: float) -> float:
 
 
 def measure(state: np.ndarray, current_enu_m_s: Sequence[float], t_s: float) -> NavMeasurement:
-    """What an exact GNSS + compass would report for a plant state (ground velocity = the
-    water-relative velocity rotated to ENU plus the current)."""
-    x, y, yaw, u, v, r = (float(s) for s in state)
-    c, s = math.cos(yaw), math.sin(yaw)
-    return NavMeasurement(
-        t_s=t_s,
-        x_m=x,
-        y_m=y,
-        yaw_rad=yaw,
-        yaw_rate_rad_s=r,
-        ground_ve_m_s=u * c - v * s + float(current_enu_m_s[0]),
-        ground_vn_m_s=u * s + v * c + float(current_enu_m_s[1]),
-    )
+    """What an exact GNSS + compass would report for a plant state (as ``simulate`` has it)."""
+    return ground_measurement(t_s, state, np.asarray(current_enu_m_s, dtype=float))
 
 
 def _turn_spans_m(guidance: RouteGuidance, min_turn_deg: float) -> list[tuple[float, float]]:

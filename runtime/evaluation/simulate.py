@@ -14,12 +14,12 @@ The run stops when the goal is reached (within tolerance and at rest) or at ``du
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
+from seadrone.firmware_bridge.vessel.frames import ground_velocity_from_body
 from seadrone.firmware_bridge.vessel.plant import Plant
 from seadrone.runtime.control.controller import (
     Controller,
@@ -59,10 +59,8 @@ def ground_measurement(
 ) -> NavMeasurement:
     """What GNSS and compass would report for a truth state: position, velocity over ground
     (through-water velocity rotated to ENU plus the current), yaw and yaw rate."""
-    c, s = math.cos(state[2]), math.sin(state[2])
-    ve = state[3] * c - state[4] * s + current_enu_m_s[0]
-    vn = state[3] * s + state[4] * c + current_enu_m_s[1]
-    return NavMeasurement(t_s, state[0], state[1], state[2], state[5], ve, vn)
+    ve, vn = ground_velocity_from_body(state[3], state[4], state[2], current_enu_m_s)
+    return NavMeasurement(t_s, state[0], state[1], state[2], state[5], float(ve), float(vn))
 
 
 def simulate(
