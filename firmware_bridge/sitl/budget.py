@@ -8,7 +8,7 @@ moves B/10 bytes per second in each direction.
 
 Regenerate ``firmware_bridge/sitl/LINK_BUDGET.md`` with::
 
-    .venv/bin/python -m seadrone.firmware_bridge.sitl.budget > firmware_bridge/LINK_BUDGET.md
+    .venv/bin/python -m seadrone.firmware_bridge.sitl.budget > firmware_bridge/sitl/LINK_BUDGET.md
 """
 
 from __future__ import annotations
