@@ -39,6 +39,7 @@ from seadrone.runtime.control.solver import (
     Plan,
     SolverLoadError,
 )
+from seadrone.runtime.control.solver_types import BACKENDS
 
 FAST_STEP_PERIOD_S = 0.1  # the runtime's control period
 
@@ -74,7 +75,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument(
         "--fast-library", help=f"fast solver library (default ${FAST_LIBRARY_ENV} or the package's)"
     )
-    ap.add_argument("--backend", default="ipopt", choices=("ipopt", "sqp", "rti"))
+    ap.add_argument("--backend", default="ipopt", choices=BACKENDS)
     ap.add_argument("--profile", default="wamv", help="vessel profile name or path")
     ap.add_argument("--repeat", type=int, default=1, help="cold solves to time (default 1)")
     args = ap.parse_args(argv)

@@ -41,11 +41,12 @@ from seadrone.firmware_bridge.sitl.stub import SitlStub
 from seadrone.firmware_bridge.vessel.frames import ground_velocity_from_body
 from seadrone.runtime.control.controller import Controller
 from seadrone.runtime.control.solver import MpcSolver
+from seadrone.runtime.control.solver_types import BACKENDS
 from seadrone.runtime.control.state_filter import PositionFilter
 from seadrone.runtime.evaluation.hil import recommended_stub_settings, world_from_scenario
 from seadrone.runtime.evaluation.scenario import Scenario, load_scenario, with_vessel
 from seadrone.runtime.evaluation.simulate import controller_config
-from seadrone.runtime.service.loop import Traffic
+from seadrone.runtime.service.feeds import Traffic
 
 CONTROL_PERIOD_S = 0.1
 TRAFFIC_MAX_AGE_S = 10.0
@@ -216,11 +217,11 @@ def main(argv: list[str] | None = None) -> int:
     rec.add_argument("--out", required=True)
     rec.add_argument("--vessel", default=None, help="profile override (default: the scenario's)")
     rec.add_argument("--seconds", type=float, default=40.0)
-    rec.add_argument("--backend", default="ipopt", choices=("ipopt", "sqp", "rti"))
+    rec.add_argument("--backend", default="ipopt", choices=BACKENDS)
     rep = sub.add_parser("replay", help="the onboard work of the first --ticks periods")
     rep.add_argument("recording")
     rep.add_argument("--ticks", type=int, default=None, help="default: all")
-    rep.add_argument("--backend", default=None, choices=("ipopt", "sqp", "rti"))
+    rep.add_argument("--backend", default=None, choices=BACKENDS)
     args = ap.parse_args(argv)
     if args.command == "record":
         scenario = load_scenario(args.scenario)

@@ -27,7 +27,8 @@ from seadrone.firmware_bridge.vessel.plant import Plant
 from seadrone.firmware_bridge.vessel.settings import write_json_atomic
 from seadrone.runtime.control.controller import Controller
 from seadrone.runtime.control.route import within_goal
-from seadrone.runtime.control.solver import BACKENDS, MpcSolver
+from seadrone.runtime.control.solver import MpcSolver
+from seadrone.runtime.control.solver_types import BACKENDS
 from seadrone.runtime.evaluation.baseline import path_following_metrics, simulate_baseline
 from seadrone.runtime.evaluation.scenario import ObstacleSpec, Scenario, load_scenario, with_vessel
 from seadrone.runtime.evaluation.simulate import (

@@ -26,6 +26,7 @@ FOLDERS = {
 #: The packages the graph is drawn between (a module belongs to the longest that prefixes it).
 PACKAGES = (
     "seadrone.cli",
+    "seadrone.exit_codes",
     "seadrone.design",
     "seadrone.generated",
     "seadrone.firmware_bridge.vessel",

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -18,7 +19,13 @@ if TYPE_CHECKING:
     from seadrone.firmware_bridge.vessel.frames import GeodeticOrigin
     from seadrone.runtime.evaluation.scenario import Scenario
 
-EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT, EXIT_SOLVER, EXIT_MISSING_EXTRA = 0, 1, 2, 3, 4
+from seadrone.exit_codes import ExitCode
+from seadrone.firmware_bridge.vessel.frames import SIMULATION_ORIGIN
+from seadrone.runtime.control.solver_types import BACKENDS
+
+#: Where `doctor` looks by default: where `make deploy` installs the config.
+DOCTOR_CONFIG = "/etc/seadrone/seadrone.toml"
+ORIGIN_TEXT = f"{SIMULATION_ORIGIN.latitude_deg},{SIMULATION_ORIGIN.longitude_deg}"
 REPO = Path(__file__).resolve().parent.parent
 THESIS_SCENARIOS = REPO / "scenarios" / "thesis"
 
@@ -64,7 +71,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         plot_run(sc, run.history, args.plot)
     print(SUMMARY_HEADER)
     print(_summary(run.result))
-    return EXIT_OK
+    return ExitCode.OK
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
@@ -90,7 +97,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
             print(_summary(r), flush=True)
             ok &= r["reached"] and r["collisions"] == 0
     print(f"results and plots in {out}/")
-    return EXIT_OK if ok else EXIT_FAILED
+    return ExitCode.OK if ok else ExitCode.FAILED
 
 
 def cmd_run(args: argparse.Namespace) -> int:
@@ -160,7 +167,7 @@ def cmd_sitl(args: argparse.Namespace) -> int:
         transport.open()
     except OSError as e:
         print(f"seadrone sitl: cannot open {transport.description}: {e}", file=sys.stderr)
-        return EXIT_BAD_INPUT
+        return ExitCode.BAD_INPUT
     where = (
         f"pty:{pty.path}"
         if pty is not None
@@ -198,7 +205,7 @@ def cmd_hil(args: argparse.Namespace) -> int:
         run = run_hil(sc, options)
     except HilError as e:
         print(f"seadrone hil: {e}", file=sys.stderr)
-        return EXIT_FAILED
+        return ExitCode.FAILED
     r = run.result
     if args.json:
         write_json_atomic(args.json, r)
@@ -210,8 +217,8 @@ def cmd_hil(args: argparse.Namespace) -> int:
     print(_hil_summary(r))
     if run.runtime_exit_code != 0:
         print("\n".join(run.runtime_log[-20:]), file=sys.stderr)
-        return EXIT_FAILED
-    return EXIT_OK if r["reached"] and r["collisions"] == 0 else EXIT_FAILED
+        return ExitCode.FAILED
+    return ExitCode.OK if r["reached"] and r["collisions"] == 0 else ExitCode.FAILED
 
 
 HIL_HEADER = (
@@ -240,6 +247,115 @@ def cmd_bench(args: argparse.Namespace) -> int:
     return run_bench(args)
 
 
+def _positive_seconds(text: str) -> float:
+    value = float(text)
+    if not (math.isfinite(value) and value > 0.0):
+        raise argparse.ArgumentTypeError(f"must be a positive number of seconds, got {text!r}")
+    return value
+
+
+def _add_doctor(sub: Any) -> None:
+    p = sub.add_parser(
+        "doctor",
+        help="check the serial link, the vehicle's parameters, the solver, clock and disk",
+        description=(
+            "Check that `seadrone run --config CONFIG` can work here: serial device, vehicle "
+            "heartbeat and type, the vehicle parameters it relies on, the solver library and "
+            "its solve time, clock and disk. Exit 0 when nothing failed, 1 when a check "
+            "failed, 2 on a bad config."
+        ),
+    )
+    p.add_argument(
+        "--config",
+        default=DOCTOR_CONFIG,
+        help=f"runtime config TOML (default {DOCTOR_CONFIG})",
+    )
+    p.add_argument(
+        "--timeout",
+        type=_positive_seconds,
+        default=None,
+        metavar="S",
+        help="wait this long for the vehicle's heartbeat (default 5 s: five of its heartbeats)",
+    )
+    p.add_argument("--json", metavar="OUT", help="also write the report as JSON here")
+    p.set_defaults(func=cmd_doctor)
+
+
+def cmd_doctor(args: argparse.Namespace) -> int:
+    """``seadrone doctor``: print the report; 0 all passed (warnings allowed), 1 a check
+    failed, 2 a bad config (one line on stderr: file, key, reason)."""
+    from seadrone.firmware_bridge.vessel.settings import SettingsError, write_json_atomic
+    from seadrone.runtime.service.config import load_runtime_config
+    from seadrone.runtime.service.doctor import DoctorOptions, run_doctor
+
+    try:
+        config = load_runtime_config(args.config)
+    except SettingsError as e:
+        print(f"seadrone: {e}", file=sys.stderr)
+        return ExitCode.BAD_INPUT
+    options = DoctorOptions() if args.timeout is None else DoctorOptions(timeout_s=args.timeout)
+    report = run_doctor(config, options)
+    print(report.text(), flush=True)
+    if args.json:
+        write_json_atomic(args.json, report.as_json())
+    return int(report.exit_code)
+
+
+def _add_montecarlo(sub: Any) -> None:
+    p = sub.add_parser(
+        "montecarlo", help="random COLREG encounters, closed loop: separation, violations"
+    )
+    p.add_argument("--count", type=int, default=8, help="number of encounters (default 8)")
+    p.add_argument("--seed", type=int, default=0, help="numpy default_rng seed (default 0)")
+    p.add_argument("--json", metavar="OUT", help="write the summary and every encounter")
+    p.add_argument(
+        "--jobs",
+        type=int,
+        default=min(2, os.cpu_count() or 1),
+        help="worker processes (default: min(2, cores))",
+    )
+    p.add_argument(
+        "--solver",
+        choices=BACKENDS,
+        default="sqp",
+        help="MPC backend (default sqp: deterministic and fast; falls back to ipopt)",
+    )
+    p.set_defaults(func=cmd_montecarlo)
+
+
+def cmd_montecarlo(args: argparse.Namespace) -> int:
+    """0: no collision; 1: a collision; 2: bad arguments; 3: solver library missing."""
+    from seadrone.firmware_bridge.vessel.settings import write_json_atomic
+    from seadrone.runtime.evaluation.montecarlo import run_montecarlo
+
+    if args.count < 1 or args.jobs < 1:
+        print("montecarlo: --count and --jobs must be >= 1", file=sys.stderr)
+        return ExitCode.BAD_INPUT
+    run = run_montecarlo(args.count, args.seed, jobs=args.jobs, backend=args.solver)
+    s = run.summary
+    sep = s["min_separation_m"]
+    print(
+        f"encounters {s['encounters']} (vessels {s['vessels']})  collisions {s['collisions']}  "
+        f"min separation min/p5/median {sep['min']}/{sep['p5']}/{sep['median']} m  "
+        f"COLREG violations {s['colreg_violations']}/{s['colreg_checks']} "
+        f"({100 * s['colreg_violation_rate']:.1f}%)  reached {s['reached']}  "
+        f"time lost median {s['time_lost_s']['median']} s  "
+        f"{s['seconds_per_encounter']} s/encounter on {s['jobs']} jobs"
+    )
+    if args.json:
+        write_json_atomic(
+            args.json,
+            {
+                "seed": args.seed,
+                "count": args.count,
+                "solver": args.solver,
+                "summary": s,
+                "encounters": run.encounters,
+            },
+        )
+    return ExitCode.FAILED if s["collisions"] else ExitCode.OK
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="seadrone", description=__doc__.splitlines()[0])
     sub = ap.add_subparsers(dest="command", required=True)
@@ -252,7 +368,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--vessel", help="use this profile instead of the scenario's")
     s.add_argument(
         "--solver",
-        choices=("ipopt", "sqp", "rti"),
+        choices=BACKENDS,
         default="ipopt",
         help="MPC backend (sqp and rti fall back to ipopt in the same step)",
     )
@@ -304,7 +420,7 @@ def build_parser() -> argparse.ArgumentParser:
     st.add_argument("--vessel", help="use this profile instead of the scenario's")
     st.add_argument("--seed", type=int, default=0, help="sensor noise seed")
     st.add_argument("--no-noise", action="store_true", help="perfect sensors")
-    st.add_argument("--origin", default="63.4389,10.3995", metavar="LAT,LON")
+    st.add_argument("--origin", default=ORIGIN_TEXT, metavar="LAT,LON")
     st.add_argument("--duration", type=float, default=0.0, help="seconds to run (0 = forever)")
     st.add_argument("--signing-key", metavar="PATH", help="raw 32-byte MAVLink 2 signing key")
     st.add_argument(
@@ -336,7 +452,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     h.add_argument("--seed", type=int, default=0, help="sensor noise seed")
     h.add_argument("--no-noise", action="store_true", help="perfect sensors")
-    h.add_argument("--origin", default="63.4389,10.3995", metavar="LAT,LON")
+    h.add_argument("--origin", default=ORIGIN_TEXT, metavar="LAT,LON")
     h.add_argument("--log-dir", help="keep the runtime's config, JSON log, .tlog, summary here")
     h.add_argument(
         "--deadline",
@@ -346,16 +462,13 @@ def build_parser() -> argparse.ArgumentParser:
     )
     h.add_argument(
         "--solver",
-        choices=["ipopt", "sqp", "rti"],
+        choices=BACKENDS,
         default="ipopt",
         help="the runtime's MPC backend ([solver] backend)",
     )
     h.set_defaults(func=cmd_hil)
-    from seadrone.runtime.evaluation.montecarlo import add_parser as add_montecarlo
-    from seadrone.runtime.service.doctor import add_parser as add_doctor
-
-    add_doctor(sub)
-    add_montecarlo(sub)
+    _add_doctor(sub)
+    _add_montecarlo(sub)
     return ap
 
 
@@ -367,7 +480,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return int(args.func(args))
     except SettingsError as e:
         print(f"seadrone: {e}", file=sys.stderr)
-        return EXIT_BAD_INPUT
+        return ExitCode.BAD_INPUT
     except ModuleNotFoundError as e:
         if e.name in ("casadi", "matplotlib"):
             extra = "design" if e.name == "casadi" else "plot"
@@ -375,14 +488,14 @@ def main(argv: Sequence[str] | None = None) -> int:
                 f"seadrone {args.command}: needs {e.name} (pip install 'seadrone-mpc[{extra}]')",
                 file=sys.stderr,
             )
-            return EXIT_MISSING_EXTRA
+            return ExitCode.MISSING_EXTRA
         raise
     except Exception as e:
         from seadrone.runtime.control.solver import SolverLoadError
 
         if isinstance(e, SolverLoadError):
             print(f"seadrone: {e}", file=sys.stderr)
-            return EXIT_SOLVER
+            return ExitCode.SOLVER
         raise
 
 

@@ -68,7 +68,7 @@ def test_each_package_imports_only_the_packages_below_it():
     bad = []
     for i in filter(_project, FOUND):
         src, dst = graph.package_of(i.source), graph.package_of(i.target)
-        if src in (None, "seadrone.cli") or dst == src:
+        if src in (None, "seadrone.cli") or dst in (src, "seadrone.exit_codes"):
             continue
         allowed = ALLOWED[src] | (BENCH_EXTRA if i.source == BENCH else set())
         if dst not in allowed:

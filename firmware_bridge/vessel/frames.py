@@ -95,6 +95,11 @@ class GeodeticOrigin:
             )
 
 
+#: Where simulated worlds (the SITL stub, ``hil``, ``sitl``) put their ENU origin unless told
+#: otherwise: Trondheim harbour, where the thesis's boat was tested.
+SIMULATION_ORIGIN = GeodeticOrigin(63.4389, 10.3995)
+
+
 def geodetic_to_enu_m(
     latitude_deg: float, longitude_deg: float, altitude_m: float, origin: GeodeticOrigin
 ) -> tuple[float, float, float]:

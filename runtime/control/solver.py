@@ -32,6 +32,7 @@ from seadrone.firmware_bridge.vessel.profile import MODEL_PARAMETER_NAMES, Vesse
 from seadrone.generated import GENERATED_DIR
 from seadrone.runtime.control.fast_solver import FastAnswer, FastSolver
 from seadrone.runtime.control.solver_types import (
+    BACKENDS,
     INF,
     MANIFEST,
     Manifest,
@@ -44,7 +45,6 @@ LIBRARY_ENV = "SEADRONE_SOLVER_LIB"
 DEFAULT_LIBRARY = GENERATED_DIR / "build" / "libseadrone_mpc.so"
 FAST_LIBRARY_ENV = "SEADRONE_FAST_SOLVER_LIB"
 DEFAULT_FAST_LIBRARY = GENERATED_DIR / "build" / "libseadrone_sqp.so"
-BACKENDS = ("ipopt", "sqp", "rti")
 # How far the step's parameters may move from the ones an RTI linearisation was prepared
 # with before that linearisation is no longer trusted (m, m/s, rad mixed: a coarse guard).
 RTI_PARAMETER_DRIFT = 1.0

@@ -14,6 +14,9 @@ import numpy as np
 
 from seadrone.generated import GENERATED_DIR
 
+#: The MPC backends (README "Solver backends"): generated Ipopt, the fast SQP, and RTI.
+BACKENDS = ("ipopt", "sqp", "rti")
+
 MANIFEST = GENERATED_DIR / "manifest.json"
 # A real infinity: Ipopt reads it as "no bound" (anything beyond 1e19 is), and qrqp, which
 # takes 1e20 for a real (if distant) bound, needs it to keep unbounded rows out of its

@@ -29,10 +29,8 @@ stand-on cases are the ones where the other vessel does *not* give way.
 
 from __future__ import annotations
 
-import argparse
 import math
 import multiprocessing
-import os
 import time
 from dataclasses import dataclass, field
 from typing import Any
@@ -40,10 +38,8 @@ from typing import Any
 import numpy as np
 
 from seadrone.firmware_bridge.vessel.profile import load_profile
-from seadrone.firmware_bridge.vessel.settings import write_json_atomic
 from seadrone.runtime.control.route import Pose, Waypoint
 from seadrone.runtime.control.situation import classify_encounter, cpa
-from seadrone.runtime.control.solver_types import SolverLoadError
 from seadrone.runtime.evaluation.scenario import ObstacleSpec, Scenario
 from seadrone.runtime.evaluation.simulate import (
     simulate,  # the solver library is opened in the worker
@@ -293,63 +289,3 @@ def run_montecarlo(
 
 
 # --- command line (wired into ``seadrone`` by seadrone/cli.py) ------------------------------
-
-
-def add_parser(subparsers: Any) -> argparse.ArgumentParser:
-    """Add ``montecarlo`` to the ``seadrone`` sub-commands."""
-    p: argparse.ArgumentParser = subparsers.add_parser(
-        "montecarlo", help="random COLREG encounters, closed loop: separation, violations"
-    )
-    p.add_argument("--count", type=int, default=8, help="number of encounters (default 8)")
-    p.add_argument("--seed", type=int, default=0, help="numpy default_rng seed (default 0)")
-    p.add_argument("--json", metavar="OUT", help="write the summary and every encounter")
-    p.add_argument(
-        "--jobs",
-        type=int,
-        default=min(2, os.cpu_count() or 1),
-        help="worker processes (default: min(2, cores))",
-    )
-    p.add_argument(
-        "--solver",
-        choices=("ipopt", "sqp", "rti"),
-        default="sqp",
-        help="MPC backend (default sqp: deterministic and fast; falls back to ipopt)",
-    )
-    p.set_defaults(func=cmd_montecarlo)
-    return p
-
-
-def cmd_montecarlo(args: argparse.Namespace) -> int:
-    """0: no collision; 1: a collision; 2: bad arguments; 3: solver library missing."""
-    import sys
-
-    if args.count < 1 or args.jobs < 1:
-        print("montecarlo: --count and --jobs must be >= 1", file=sys.stderr)
-        return 2
-    try:
-        run = run_montecarlo(args.count, args.seed, jobs=args.jobs, backend=args.solver)
-    except SolverLoadError as e:
-        print(f"montecarlo: {e}", file=sys.stderr)
-        return 3
-    s = run.summary
-    sep = s["min_separation_m"]
-    print(
-        f"encounters {s['encounters']} (vessels {s['vessels']})  collisions {s['collisions']}  "
-        f"min separation min/p5/median {sep['min']}/{sep['p5']}/{sep['median']} m  "
-        f"COLREG violations {s['colreg_violations']}/{s['colreg_checks']} "
-        f"({100 * s['colreg_violation_rate']:.1f}%)  reached {s['reached']}  "
-        f"time lost median {s['time_lost_s']['median']} s  "
-        f"{s['seconds_per_encounter']} s/encounter on {s['jobs']} jobs"
-    )
-    if args.json:
-        write_json_atomic(
-            args.json,
-            {
-                "seed": args.seed,
-                "count": args.count,
-                "solver": args.solver,
-                "summary": s,
-                "encounters": run.encounters,
-            },
-        )
-    return 1 if s["collisions"] else 0

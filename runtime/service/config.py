@@ -100,7 +100,7 @@ from seadrone.runtime.control.route import (
     StartState,
     Waypoint,
 )
-from seadrone.runtime.control.solver import BACKENDS
+from seadrone.runtime.control.solver_types import BACKENDS
 from seadrone.runtime.control.state_filter import PositionFilterConfig
 
 #: Modes in which ArduPilot Rover passes RC1/RC3 straight to the thrusters (two paddles).

@@ -26,7 +26,6 @@ already has it open (a running ``seadrone run`` would lose frames to it).
 
 from __future__ import annotations
 
-import argparse
 import contextlib
 import enum
 import grp
@@ -36,7 +35,6 @@ import pwd
 import shutil
 import stat
 import statistics
-import sys
 import tempfile
 import time
 from collections.abc import Callable, Mapping, Sequence
@@ -45,6 +43,7 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from seadrone.exit_codes import ExitCode
 from seadrone.firmware_bridge.mavlink.actuators import PORT_CHANNEL, STARBOARD_CHANNEL
 from seadrone.firmware_bridge.mavlink.ardupilot import (
     PILOT_STEER_TYPE_TWO_PADDLES,
@@ -57,7 +56,6 @@ from seadrone.firmware_bridge.mavlink.ardupilot import (
 from seadrone.firmware_bridge.mavlink.codec import mavlink2
 from seadrone.firmware_bridge.mavlink.link import Link, LinkError, MessageTimeout, VehicleTimeout
 from seadrone.firmware_bridge.mavlink.transport import Endpoint
-from seadrone.firmware_bridge.vessel.settings import SettingsError, write_json_atomic
 from seadrone.runtime.control.guidance import GuidanceConfig, RouteGuidance
 from seadrone.runtime.control.solver import (
     DEFAULT_FAST_LIBRARY,
@@ -68,7 +66,6 @@ from seadrone.runtime.control.solver import (
     Obstacle,
 )
 from seadrone.runtime.control.solver_types import MANIFEST, SolverLoadError
-from seadrone.runtime.service.config import load_runtime_config
 from seadrone.runtime.service.log import jsonable
 
 if TYPE_CHECKING:
@@ -82,8 +79,6 @@ if TYPE_CHECKING:
 # The heavy modules (numpy, cffi, pymavlink) are imported where they are used, so that the
 # ``seadrone`` command can build its parser with ``add_parser`` at no cost.
 
-EXIT_OK, EXIT_FAILED, EXIT_BAD_CONFIG = 0, 1, 2
-DEFAULT_CONFIG = "/etc/seadrone/seadrone.toml"  # where `make deploy` installs it
 DEFAULT_TIMEOUT_S = 5.0  # ArduPilot's heartbeat is 1 Hz: five chances
 MIN_FREE_BYTES = 100 * 1024 * 1024
 #: No machine that runs this software can honestly be earlier than this (a Pi without an RTC
@@ -144,7 +139,7 @@ class DoctorReport:
 
     @property
     def exit_code(self) -> int:
-        return EXIT_OK if self.ok else EXIT_FAILED
+        return ExitCode.OK if self.ok else ExitCode.FAILED
 
     def check(self, name: str) -> Check:
         for c in self.checks:
@@ -1037,72 +1032,17 @@ def run_doctor(config: RuntimeConfig, options: DoctorOptions | None = None) -> D
     return DoctorReport(config.source, tuple(checks))
 
 
-def _positive_seconds(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected seconds, got {text!r}") from None
-    if not (math.isfinite(value) and value > 0.0):
-        raise argparse.ArgumentTypeError(f"must be > 0, got {text!r}")
-    return value
-
-
-def add_parser(subparsers: Any) -> argparse.ArgumentParser:
-    """Add ``doctor`` to the ``seadrone`` sub-commands (``func`` is :func:`cmd_doctor`)."""
-    p: argparse.ArgumentParser = subparsers.add_parser(
-        "doctor",
-        help="check the serial link, the vehicle's parameters, the solver, clock and disk",
-        description=(
-            "Check that `seadrone run --config CONFIG` can work here: serial device, vehicle "
-            "heartbeat and type, the vehicle parameters it relies on, the solver library and "
-            "its solve time, clock and disk. Exit 0 when nothing failed, 1 when a check "
-            "failed, 2 on a bad config."
-        ),
-    )
-    p.add_argument(
-        "--config", default=DEFAULT_CONFIG, help=f"runtime config TOML (default {DEFAULT_CONFIG})"
-    )
-    p.add_argument(
-        "--timeout",
-        type=_positive_seconds,
-        default=DEFAULT_TIMEOUT_S,
-        metavar="S",
-        help=f"wait this long for the vehicle's heartbeat (default {DEFAULT_TIMEOUT_S:g} s)",
-    )
-    p.add_argument("--json", metavar="OUT", help="also write the report as JSON here")
-    p.set_defaults(func=cmd_doctor)
-    return p
-
-
-def cmd_doctor(args: argparse.Namespace) -> int:
-    """``seadrone doctor``: print the report; 0 all passed (warnings allowed), 1 a check
-    failed, 2 a bad config (one line on stderr: file, key, reason)."""
-
-    try:
-        config = load_runtime_config(args.config)
-    except SettingsError as e:
-        print(f"seadrone: {e}", file=sys.stderr)
-        return EXIT_BAD_CONFIG
-    report = run_doctor(config, DoctorOptions(timeout_s=float(args.timeout)))
-    print(report.text(), flush=True)
-    if args.json:
-        write_json_atomic(args.json, report.as_json())
-    return report.exit_code
-
-
 __all__ = [
     "Check",
     "DoctorOptions",
     "DoctorReport",
     "ParameterRule",
     "Status",
-    "add_parser",
     "check_clock",
     "check_disk",
     "check_serial_device",
     "check_solver",
     "check_vehicle",
-    "cmd_doctor",
     "judge_override_time",
     "parameter_rules",
     "reference_problem",

@@ -61,6 +61,7 @@ from typing import Any
 
 import numpy as np
 
+from seadrone.exit_codes import ExitCode
 from seadrone.firmware_bridge.mavlink.actuators import GuardedPwm, NeutralReason, ThrustCommander
 from seadrone.firmware_bridge.mavlink.link import Link, LinkDownError, VehicleStatus
 from seadrone.firmware_bridge.mavlink.mission import (
@@ -92,7 +93,6 @@ from seadrone.runtime.service.session import VehicleSession
 
 log = logging.getLogger(__name__)
 
-EXIT_OK = 0
 _GPI = "GLOBAL_POSITION_INT"
 #: Percentiles are over the most recent steps (10 Hz × 200 000 ≈ 5.5 h); counts are totals.
 _SAMPLES_KEPT = 200_000
@@ -756,7 +756,7 @@ def run_runtime(
         emit(logging.INFO, "summary", "run summary", **summary)
         if summary_path:
             write_json_atomic(summary_path, jsonable(summary))
-    return EXIT_OK
+    return ExitCode.OK
 
 
 __all__ = [

@@ -7,7 +7,6 @@ doctor's own `--timeout` (kept short here) and the link's parameter timeouts.
 
 from __future__ import annotations
 
-import argparse
 import json
 import socket
 import subprocess
@@ -21,6 +20,8 @@ from typing import Any
 
 import pytest
 
+from seadrone import cli
+from seadrone.exit_codes import ExitCode
 from seadrone.firmware_bridge.mavlink.ardupilot import RECOMMENDED_ARDUPILOT_PARAMS
 from seadrone.firmware_bridge.mavlink.transport import FdTransport, Transport, UdpTransport
 from seadrone.firmware_bridge.sitl.pty import open_pty_pair
@@ -29,11 +30,7 @@ from seadrone.runtime.control.solver import DEFAULT_FAST_LIBRARY, FAST_LIBRARY_E
 from seadrone.runtime.evaluation.hil import dump_toml
 from seadrone.runtime.service.config import load_runtime_config
 from seadrone.runtime.service.doctor import (
-    EXIT_BAD_CONFIG,
-    EXIT_FAILED,
-    EXIT_OK,
     Status,
-    add_parser,
     check_clock,
     check_disk,
     check_solver,
@@ -79,8 +76,7 @@ def doctor(
 ) -> tuple[int, dict[str, Any], list[str]]:
     """Run `seadrone doctor` through its own parser; return the exit code, the JSON report
     and the printed lines."""
-    ap = argparse.ArgumentParser(prog="seadrone")
-    add_parser(ap.add_subparsers(dest="command", required=True))
+    ap = cli.build_parser()
     out = tmp_path / "doctor.json"
     args = ap.parse_args(
         ["doctor", "--config", str(config), "--timeout", str(timeout_s), "--json", str(out)]
@@ -127,7 +123,7 @@ def test_every_check_passes_against_the_stub_set_up_as_recommended(tmp_path, cap
         config = write_config(tmp_path, path)
         code, report, lines = doctor(config, tmp_path, capsys, HEARTBEAT_TIMEOUT_S)
     checks = by_name(report)
-    assert code == EXIT_OK and report["ok"], "\n".join(lines)
+    assert code == ExitCode.OK and report["ok"], "\n".join(lines)
     for name in ("serial device", "heartbeat", "vehicle type", *PARAMETERS, "clock", "disk"):
         assert checks[name]["status"] == "PASS", checks[name]
     # the solve time depends on the machine's load: over the period is a WARN, not a FAIL
@@ -157,7 +153,7 @@ def test_a_wrong_parameter_fails_its_own_line(tmp_path, capsys, param, value, wo
             write_config(tmp_path, path), tmp_path, capsys, HEARTBEAT_TIMEOUT_S
         )
     checks = by_name(report)
-    assert code == EXIT_FAILED and not report["ok"]
+    assert code == ExitCode.FAILED and not report["ok"]
     assert checks[param]["status"] == "FAIL" and checks[param]["data"]["value"] == value
     line = line_of(lines, param)
     assert line.startswith("FAIL") and words in line, line
@@ -172,7 +168,7 @@ def test_a_dead_band_warns_and_a_recommended_value_the_runtime_applies_warns(tmp
         config = write_config(tmp_path, path, vehicle={"apply_recommended_params": True})
         code, report, lines = doctor(config, tmp_path, capsys, HEARTBEAT_TIMEOUT_S)
     checks = by_name(report)
-    assert code == EXIT_OK, "\n".join(lines)
+    assert code == ExitCode.OK, "\n".join(lines)
     assert checks["RC1_DZ"]["status"] == "WARN" and checks["RC3_DZ"]["status"] == "PASS"
     assert checks["RC_OVERRIDE_TIME"]["status"] == "WARN"  # 3 s would fail, but it is set
     assert "apply_recommended_params" in line_of(lines, "RC_OVERRIDE_TIME")
@@ -195,7 +191,7 @@ def test_the_stub_in_its_own_process_is_the_line_s_far_end_not_a_competitor(tmp_
     finally:
         proc.terminate()
         proc.wait(timeout=30)
-    assert code == EXIT_OK, "\n".join(lines)
+    assert code == ExitCode.OK, "\n".join(lines)
     assert by_name(report)["serial device"]["status"] == "PASS"
 
 
@@ -209,7 +205,7 @@ def test_a_device_another_process_has_open_fails_naming_that_process(tmp_path, c
         finally:
             other.kill()
             other.wait(timeout=10)
-    assert code == EXIT_FAILED
+    assert code == ExitCode.FAILED
     line = line_of(lines, "serial device")
     assert line.startswith("FAIL") and f"in use by pid {other.pid}: sleep 60" in line, line
     assert by_name(report)["heartbeat"]["status"] == "FAIL"
@@ -222,7 +218,7 @@ def test_a_missing_serial_device_fails_naming_the_device(tmp_path, capsys):
         write_config(tmp_path, str(missing)), tmp_path, capsys, HEARTBEAT_TIMEOUT_S
     )
     checks = by_name(report)
-    assert code == EXIT_FAILED
+    assert code == ExitCode.FAILED
     assert checks["serial device"]["status"] == "FAIL"
     line = line_of(lines, "serial device")
     assert line.startswith("FAIL") and f"{missing} does not exist" in line
@@ -236,7 +232,7 @@ def test_no_heartbeat_fails_within_the_timeout(tmp_path, capsys):
     with open_pty_pair(tmp_path / "ttySILENT") as pair:  # nothing serves the master
         code, report, lines = doctor(write_config(tmp_path, pair.path), tmp_path, capsys, timeout_s)
     checks = by_name(report)
-    assert code == EXIT_FAILED
+    assert code == ExitCode.FAILED
     assert checks["serial device"]["status"] == "PASS"
     hb = checks["heartbeat"]
     assert hb["status"] == "FAIL"
@@ -260,7 +256,7 @@ def test_every_check_passes_against_the_stub_over_udp(tmp_path, capsys):
     finally:
         transport.close()
     checks = by_name(report)
-    assert code == EXIT_OK, "\n".join(lines)
+    assert code == ExitCode.OK, "\n".join(lines)
     assert "UDP endpoint" in checks["serial device"]["detail"]
     assert all(checks[p]["status"] == "PASS" for p in PARAMETERS)
 
@@ -270,10 +266,9 @@ def test_a_bad_config_exits_2_naming_file_and_key(tmp_path, capsys):
     config.write_text(
         "[link]\nbaud = 115200\n[origin]\nfirst_fix = true\n[mission.goal]\nx = 1\ny = 2\n"
     )
-    ap = argparse.ArgumentParser(prog="seadrone")
-    add_parser(ap.add_subparsers(dest="command", required=True))
+    ap = cli.build_parser()
     args = ap.parse_args(["doctor", "--config", str(config)])
-    assert args.func(args) == EXIT_BAD_CONFIG
+    assert args.func(args) == ExitCode.BAD_INPUT
     err = capsys.readouterr().err.strip()
     assert err == f"seadrone: {config}: link.endpoint: missing"
 

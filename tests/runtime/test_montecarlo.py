@@ -2,17 +2,15 @@
 
 from __future__ import annotations
 
-import argparse
 import json
 
 import pytest
 
+from seadrone import cli
 from seadrone.runtime.control.situation import classify_encounter
 from seadrone.runtime.evaluation.montecarlo import (
     ENCOUNTER_TYPES,
     MonteCarloConfig,
-    add_parser,
-    cmd_montecarlo,
     draw_encounters,
     encounter_scenario,
 )
@@ -45,11 +43,8 @@ def test_every_drawn_vessel_is_the_encounter_it_claims_to_be():
 
 @pytest.mark.slow
 def test_a_small_seeded_sample_has_no_collision(tmp_path):
-    parser = argparse.ArgumentParser()
-    add_parser(parser.add_subparsers())
     out = tmp_path / "mc.json"
-    args = parser.parse_args(["montecarlo", "--count", "8", "--seed", "0", "--json", str(out)])
-    assert cmd_montecarlo(args) == 0
+    assert cli.main(["montecarlo", "--count", "8", "--seed", "0", "--json", str(out)]) == 0
     data = json.loads(out.read_text())
     s = data["summary"]
     assert s["encounters"] == 8 and len(data["encounters"]) == 8
