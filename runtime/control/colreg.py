@@ -1,6 +1,6 @@
 """COLREG planner: the situation towards each vessel -> a reference for the MPC (Rules 8, 13-17).
 
-``out = planner.plan(state, t_s, guidance_ref, guidance, vessels, slots, step_s)`` runs once per
+``out = planner.decide(state, t_s, guidance_ref, guidance, vessels, slots, step_s)`` runs once per
 control step, between the guidance (the route reference) and the MPC. It assesses every moving
 vessel (``situation.Assessor``: CPA/TCPA, risk, encounter, held roles), decides what the rules
 ask of the own ship, and expresses it as a *reference*: an offset track beside the route, the
@@ -27,12 +27,12 @@ Roles and actions (``role`` is the assessor's held encounter)::
     none                 -         no rule role: not made worse ("do no harm"),
                                    deflected around by the planner as before      starboard
 
-An action is a plan ``(side, approach angle θ, offset d, speed factor f)``: steer ``θ`` off
+An action is a manoeuvre ``(side, approach angle θ, offset d, speed factor f)``: steer ``θ`` off
 the route towards ``side`` until the cross-track is ``d``, then run parallel to the route at
-``f`` times the route speed. The smallest time loss among plans that satisfy every vessel wins
+``f`` times the route speed. The smallest time loss among candidates that satisfy every vessel wins
 (course before speed, as Rule 8(b) prefers a large course alteration). Candidates are judged
-by predicting own ship along the plan and each vessel at constant velocity over
-``prediction_horizon_s``. The chosen plan is latched (hysteresis): it is kept while it still
+by predicting own ship along the manoeuvre and each vessel at constant velocity over
+``prediction_horizon_s``. The chosen manoeuvre is latched (hysteresis): it is kept while it still
 satisfies every vessel within ``hysteresis_m``, and a new search never comes back towards the
 route (the alteration stays readily apparent). When every role is released (the vessel is past
 and clear, see ``Assessor``), the boat rejoins the route at ``rejoin_angle_deg``.
@@ -48,7 +48,7 @@ Symbols (ENU metres; radians in code, degrees where a name says ``_deg``)::
     d       offset_m            m      |cross-track| of the offset track; c* = -side·d
     side    side                -      +1 starboard (c* < 0: vessel passes down own port side),
                                        -1 port (the planner module's STARBOARD / PORT)
-    f       speed_factor        -      fraction of the route speed on the plan
+    f       speed_factor        -      fraction of the route speed on the manoeuvre
     clr     clearance           m      centre distance - own radius - vessel radius
 """
 
@@ -94,8 +94,8 @@ class ColregConfig:
     approach_angles_deg: course alterations tried (>= 30°: readily apparent, Rule 8(b)).
     offsets_m: offset tracks tried beside the route (the largest is a plain course change).
     speed_factors: fractions of the route speed tried, after every course option at full.
-    prediction_horizon_s, prediction_step_s: how far and how finely plans are judged.
-    hysteresis_m: a latched plan is kept while no vessel gets less than required - this.
+    prediction_horizon_s, prediction_step_s: how far and how finely candidates are judged.
+    hysteresis_m: a latched manoeuvre is kept while no vessel gets less than required - this.
     harm_tolerance_m: a vessel without an obligation may lose this much of its clearance
         compared with standing on (or must keep ``pass_clearance_m``).
     rejoin_angle_deg: approach angle back to the route once every role is released.
@@ -168,7 +168,7 @@ class _Seen:
 
 
 @dataclass(frozen=True)
-class AvoidancePlan:
+class Avoidance:
     """An offset track: steer ``approach_deg`` towards ``side`` until |c| = ``offset_m``."""
 
     side: int  # STARBOARD or PORT
@@ -193,10 +193,10 @@ class Decision:
 
 
 @dataclass(frozen=True)
-class PlannerOutput:
+class ColregOutput:
     reference: np.ndarray  # (N+1, 4): x, y, yaw, u
     decisions: tuple[Decision, ...]
-    plan: AvoidancePlan | None
+    avoidance: Avoidance | None
     rejoining: bool
 
 
@@ -207,11 +207,11 @@ class _Obligation:
     astern: bool  # must pass astern of it (crossing give-way)
     port_to_port: bool  # must have it on own port side at the CPA (head-on)
     tcpa_s: float
-    side_fixed: bool = False  # the rules fix the side (see ``ColregPlanner._plan_side``)
+    side_fixed: bool = False  # the rules fix the side (see ``ColregPlanner._avoidance_side``)
 
 
 class ColregPlanner:
-    """Per-vessel roles -> an avoidance plan -> the MPC reference (see the module docstring)."""
+    """Per-vessel roles -> an avoidance manoeuvre -> the MPC reference (module docstring)."""
 
     def __init__(
         self,
@@ -226,14 +226,14 @@ class ColregPlanner:
         self.min_separation_m = min_separation_m
         self.deflection = planner or PlannerConfig()
         self.assessor = Assessor(self.config.assessor)
-        self._plan: AvoidancePlan | None = None
+        self._avoidance: Avoidance | None = None
         self._obligated: frozenset[Hashable] = frozenset()
         # Sides latched per vessel when first decided, so that a vessel dead ahead or astern
         # (whose side flips with every small yaw) does not flip the manoeuvre: the side we pass
         # a vessel we overtake on, and the side we turn to for a stand-on vessel we act for.
         self._acting: dict[Hashable, int] = {}
         self._overtake_side: dict[Hashable, int] = {}
-        self._held: AvoidancePlan | None = None  # see ``plan``: the track kept standing on
+        self._held: Avoidance | None = None  # see ``decide``: the track kept standing on
         self._rejoining = False
         self._previous: list[tuple[_Seen, float]] = []  # for id association
         self._next_id = 0
@@ -269,7 +269,7 @@ class ColregPlanner:
 
     # --- the step ---------------------------------------------------------------------
 
-    def plan(
+    def decide(
         self,
         state: np.ndarray,
         t_s: float,
@@ -278,7 +278,7 @@ class ColregPlanner:
         vessels: Sequence[VesselLike],
         slots: Sequence[Obstacle],
         step_s: float,
-    ) -> PlannerOutput:
+    ) -> ColregOutput:
         """The reference for this step (``guidance_ref`` is the route reference, ``slots`` the
         OCP obstacles built from ``vessels`` in the same order)."""
         cfg = self.config
@@ -333,26 +333,27 @@ class ColregPlanner:
         n_nodes = len(guidance_ref)
         if obligations and not arrived:
             self._rejoining = False
-            self._plan = self._choose(
+            self._avoidance = self._choose(
                 obligations, seen, moving, prog, guidance, route_speed, port_stand_on
             )
             self._obligated = frozenset(seen[o.index].id for o in obligations)
-            # Every vessel we act for is passed on the side the plan takes (the reference is
+            # Every vessel we act for is passed on the side the manoeuvre takes (the reference is
             # deflected around it on that side too, not on its own preference).
             acted = {seen[o.index].id for o in obligations}
             decisions = [
-                replace(d, side=self._plan.side) if d.vessel_id in acted else d for d in decisions
+                replace(d, side=self._avoidance.side) if d.vessel_id in acted else d
+                for d in decisions
             ]
-            ref = _plan_reference(
-                self._plan, prog, guidance, state, n_nodes, step_s, route_speed, cfg
+            ref = _avoidance_reference(
+                self._avoidance, prog, guidance, state, n_nodes, step_s, route_speed, cfg
             )
         else:
             standing_on = any(d.action == "stand_on" for d in decisions)
-            if self._plan is not None:
+            if self._avoidance is not None:
                 self._rejoining = True
                 # The manoeuvre's track, kept while we stand on for a vessel (below).
-                self._held = self._plan
-            self._plan, self._obligated = None, frozenset()
+                self._held = self._avoidance
+            self._avoidance, self._obligated = None, frozenset()
             ref = guidance_ref
             if self._rejoining and (arrived or abs(prog.cross_track_m) <= cfg.rejoined_m):
                 self._rejoining = False
@@ -363,10 +364,10 @@ class ColregPlanner:
                 # the way back to the route waits: on along the finished manoeuvre's offset
                 # track, or parallel to the route where we are if we were already on the way.
                 c = prog.cross_track_m
-                hold = self._held or AvoidancePlan(
+                hold = self._held or Avoidance(
                     PORT if c > 0.0 else STARBOARD, cfg.rejoin_angle_deg, abs(c), 1.0
                 )
-                ref = _plan_reference(
+                ref = _avoidance_reference(
                     hold, prog, guidance, state, n_nodes, step_s, route_speed, cfg
                 )
             elif self._rejoining:
@@ -379,8 +380,8 @@ class ColregPlanner:
                 elif prog.remaining_m < run_m + cfg.approach_lookahead_m:
                     ref = _goal_reference(state, guidance, n_nodes, step_s, route_speed)
                 else:
-                    rejoin = AvoidancePlan(STARBOARD, cfg.rejoin_angle_deg, 0.0, 1.0)
-                    ref = _plan_reference(
+                    rejoin = Avoidance(STARBOARD, cfg.rejoin_angle_deg, 0.0, 1.0)
+                    ref = _avoidance_reference(
                         rejoin, prog, guidance, state, n_nodes, step_s, route_speed, cfg
                     )
 
@@ -396,7 +397,7 @@ class ColregPlanner:
                 [decisions[i].side or STARBOARD for i in keep],
                 self.deflection,
             )
-        return PlannerOutput(ref, tuple(decisions), self._plan, self._rejoining)
+        return ColregOutput(ref, tuple(decisions), self._avoidance, self._rejoining)
 
     def _assessed_state(
         self,
@@ -410,7 +411,7 @@ class ColregPlanner:
 
         Not at the route's end: a boat that has stopped there (beside the goal, say, at the end
         of an offset track) would be judged as sailing on past it at route speed, into risks
-        that never end, and a give-way plan that holds it there.
+        that never end, and a give-way manoeuvre that holds it there.
         """
         s = np.asarray(state, dtype=float).copy()
         route_left = remaining_m > guidance.config.arrival_radius_m
@@ -425,7 +426,7 @@ class ColregPlanner:
 
         Sides are latched when first decided (see ``__init__``). Rule 13 names no side for
         overtaking, so its side is a preference; with ``port_stand_on`` (Rule 17(c), see
-        ``plan``) it is starboard.
+        ``decide``) it is starboard.
         """
         if a.role in ("crossing_give_way", "head_on"):
             return "give_way", STARBOARD
@@ -454,7 +455,7 @@ class ColregPlanner:
             return "stand_on", 0
         return "none", STARBOARD
 
-    # --- choosing a plan --------------------------------------------------------------
+    # --- choosing a manoeuvre --------------------------------------------------------------
 
     def _choose(
         self,
@@ -465,12 +466,12 @@ class ColregPlanner:
         guidance: RouteGuidance,
         route_speed: float,
         port_stand_on: bool,
-    ) -> AvoidancePlan:
+    ) -> Avoidance:
         cfg = self.config
         along_m, cross_m = prog.along_m, prog.cross_track_m
-        side, fixed = self._plan_side(obligations, port_stand_on)
+        side, fixed = self._avoidance_side(obligations, port_stand_on)
         ids = frozenset(seen[o.index].id for o in obligations)
-        latched = self._plan
+        latched = self._avoidance
         if latched is not None and latched.side != side:
             latched = None
         route = _Route(guidance)
@@ -480,19 +481,19 @@ class ColregPlanner:
 
         # What standing on (following the route) would give each vessel: the "do no harm"
         # yardstick for vessels we have no obligation towards.
-        stay = AvoidancePlan(STARBOARD, cfg.rejoin_angle_deg, 0.0, 1.0)
-        xy0, _, _ = _predict_plans(
+        stay = Avoidance(STARBOARD, cfg.rejoin_angle_deg, 0.0, 1.0)
+        xy0, _, _ = _predict_candidates(
             [stay], along_m, cross_m, route, route_speed, times, cfg.rejoin_angle_deg
         )
         base_clr = _clearances(xy0, others, times, self.own_radius_m)[0][0]
 
-        def evaluate(plans: list[AvoidancePlan]) -> tuple[np.ndarray, np.ndarray]:
-            """Worst margin (m, >= 0 satisfies every vessel) and time-loss cost per plan."""
-            xy, heading, lost = _predict_plans(
-                plans, along_m, cross_m, route, route_speed, times, cfg.rejoin_angle_deg
+        def evaluate(candidates: list[Avoidance]) -> tuple[np.ndarray, np.ndarray]:
+            """Worst margin (m, >= 0 satisfies every vessel) and time-loss cost per manoeuvre."""
+            xy, heading, lost = _predict_candidates(
+                candidates, along_m, cross_m, route, route_speed, times, cfg.rejoin_angle_deg
             )
             clr, k_min = _clearances(xy, others, times, self.own_radius_m)  # (P, V), (P, V)
-            margin = np.full(len(plans), np.inf)
+            margin = np.full(len(candidates), np.inf)
             obliged = {o.index: o for o in obligations}
             for i in moving:
                 j = idx_of[i]
@@ -502,7 +503,7 @@ class ColregPlanner:
                     margin = np.minimum(margin, clr[:, j] - need)
                     continue
                 m = clr[:, j] - cfg.pass_clearance_m
-                rows = np.arange(len(plans))
+                rows = np.arange(len(candidates))
                 p_own = xy[rows, k_min[:, j]]
                 p_oth = np.array([seen[i].x_m, seen[i].y_m]) + np.outer(
                     times[k_min[:, j]], [seen[i].vx_m_s, seen[i].vy_m_s]
@@ -523,16 +524,16 @@ class ColregPlanner:
             if margin[0] >= -cfg.hysteresis_m:
                 return latched
 
-        def best(plans: list[AvoidancePlan]) -> tuple[AvoidancePlan, bool]:
-            """The cheapest plan that satisfies every vessel, else the least bad one."""
-            margin, lost = evaluate(plans)
+        def best(candidates: list[Avoidance]) -> tuple[Avoidance, bool]:
+            """The cheapest manoeuvre that satisfies every vessel, else the least bad one."""
+            margin, lost = evaluate(candidates)
             ok = margin >= 0.0
             if ok.any():
-                # Course before speed (Rule 8(b)): every full-speed plan ranks first.
-                rank = np.array([cfg.speed_factors.index(p.speed_factor) for p in plans])
+                # Course before speed (Rule 8(b)): every full-speed manoeuvre ranks first.
+                rank = np.array([cfg.speed_factors.index(p.speed_factor) for p in candidates])
                 key = np.where(ok, rank * 1e6 + lost, np.inf)
-                return plans[int(np.argmin(key))], True
-            return plans[int(np.argmax(margin))], False
+                return candidates[int(np.argmin(key))], True
+            return candidates[int(np.argmax(margin))], False
 
         chosen, satisfied = best(self._candidates(side, cross_m, latched))
         if not satisfied and not fixed:
@@ -542,7 +543,9 @@ class ColregPlanner:
                 return other
         return chosen
 
-    def _plan_side(self, obligations: list[_Obligation], port_stand_on: bool) -> tuple[int, bool]:
+    def _avoidance_side(
+        self, obligations: list[_Obligation], port_stand_on: bool
+    ) -> tuple[int, bool]:
         """(side of the manoeuvre, whether the rules fix it).
 
         Starboard is fixed by a give-way or head-on vessel (Rules 14(a), 15: passing astern of
@@ -553,20 +556,18 @@ class ColregPlanner:
         """
         if port_stand_on or any(o.side_fixed for o in obligations):
             return STARBOARD, True
-        if self._plan is not None:
-            return self._plan.side, False
+        if self._avoidance is not None:
+            return self._avoidance.side, False
         return min(obligations, key=lambda o: o.tcpa_s).side, False
 
-    def _candidates(
-        self, side: int, cross_m: float, latched: AvoidancePlan | None
-    ) -> list[AvoidancePlan]:
+    def _candidates(self, side: int, cross_m: float, latched: Avoidance | None) -> list[Avoidance]:
         """Plans on ``side`` that never bring the boat back towards the route."""
         cfg = self.config
         here = max(0.0, -side * cross_m)  # how far the boat is already out on that side
         floor = max(here, latched.offset_m if latched else 0.0)
         offsets = sorted({d for d in cfg.offsets_m if d >= floor} | {floor} - {0.0})
         return [
-            AvoidancePlan(side, a, d, f)
+            Avoidance(side, a, d, f)
             for f in cfg.speed_factors
             for a in cfg.approach_angles_deg
             for d in offsets
@@ -612,8 +613,8 @@ class _Route:
         return self.points[i] + (s - self.cum[i])[..., None] * t, t
 
 
-def _predict_plans(
-    plans: list[AvoidancePlan],
+def _predict_candidates(
+    candidates: list[Avoidance],
     along_m: float,
     cross_m: float,
     route: _Route,
@@ -621,10 +622,10 @@ def _predict_plans(
     times: np.ndarray,
     rejoin_angle_deg: float,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Own positions (P, T, 2), headings (P, T) and time lost (P,) along each plan."""
-    theta = np.radians([p.approach_deg for p in plans])[:, None]
-    target = np.array([p.target_cross_m for p in plans])[:, None]
-    u = speed_m_s * np.array([p.speed_factor for p in plans])[:, None]
+    """Own positions (P, T, 2), headings (P, T) and time lost (P,) along each manoeuvre."""
+    theta = np.radians([p.approach_deg for p in candidates])[:, None]
+    target = np.array([p.target_cross_m for p in candidates])[:, None]
+    u = speed_m_s * np.array([p.speed_factor for p in candidates])[:, None]
     gap = target - cross_m
     lateral_rate = np.maximum(u * np.sin(theta), 1e-6)
     t_reach = np.abs(gap) / lateral_rate
@@ -662,8 +663,8 @@ def _clearances(
     return np.take_along_axis(dist, k[..., None], axis=2)[..., 0], k
 
 
-def _plan_reference(
-    plan: AvoidancePlan,
+def _avoidance_reference(
+    manoeuvre: Avoidance,
     prog: RouteProgress,
     guidance: RouteGuidance,
     state: np.ndarray,
@@ -672,19 +673,19 @@ def _plan_reference(
     route_speed_m_s: float,
     config: ColregConfig,
 ) -> np.ndarray:
-    """The horizon reference along a plan, as a smooth path the boat can follow.
+    """The horizon reference along a manoeuvre, as a smooth path the boat can follow.
 
     The heading offset α from the route tangent starts at the boat's own and turns at most
     ``reference_turn_rate_deg_s`` towards α* = atan2(c* - c, ``approach_lookahead_m``)
     clipped to ± θ, so the reference bends from where the boat is pointing onto the offset
-    track without a corner the MPC would overshoot. Node speeds are the plan's fraction of the
+    track without a corner the MPC would overshoot. Node speeds are the manoeuvre's fraction of the
     route speed, capped by the guidance's stop at the goal; they do not start from the boat's
     own speed (a reference that follows a boat slowed by its turn would stall it).
     """
     route = _Route(guidance)
     s, c = prog.along_m, prog.cross_track_m
-    theta = math.radians(plan.approach_deg)
-    target = plan.target_cross_m
+    theta = math.radians(manoeuvre.approach_deg)
+    target = manoeuvre.target_cross_m
     max_turn = math.radians(config.reference_turn_rate_deg_s) * step_s
     route_yaw = guidance.point_at(s)[2]
     alpha = math.remainder(float(state[2]) - route_yaw, 2.0 * math.pi)
@@ -694,7 +695,7 @@ def _plan_reference(
     alphas = np.zeros(n_nodes)
     speeds = np.zeros(n_nodes)
     for k in range(n_nodes):
-        v = min(plan.speed_factor * route_speed_m_s, guidance.speed_at(s))
+        v = min(manoeuvre.speed_factor * route_speed_m_s, guidance.speed_at(s))
         wanted = min(max(math.atan2(target - c, config.approach_lookahead_m), -theta), theta)
         turn = min(max(wanted - alpha, -max_turn), max_turn)
         if abs(turn) > 0.5 * max_turn:

@@ -151,7 +151,7 @@ class Controller:
         slots = self.obstacle_slots(vessels)
         assert self.colreg is not None  # set in __post_init__
         # The planner runs with no vessels too: after an avoidance it brings the boat back.
-        out = self.colreg.plan(state, t_s, ref, self.guidance, vessels, slots, self.solver.step_s)
+        out = self.colreg.decide(state, t_s, ref, self.guidance, vessels, slots, self.solver.step_s)
         ref = out.reference
         plan = self.solver.solve(state, ref, slots, self._thrust_prev, current_enu_m_s, elapsed)
         self._thrust_prev = plan.thrust_n.copy()

@@ -129,7 +129,6 @@ class Plan:
     solve_ms: float
     attempts: int
     reason: str = ""
-    max_slack_m: float = 0.0
     backend: str = "ipopt"  # which solver produced this plan
     fallback_to_ipopt: bool = False  # the fast backend failed this step and Ipopt answered
 
@@ -548,7 +547,7 @@ class MpcSolver:
         backend: str,
     ) -> Plan:
         """A solved step: keep it as the warm start and the last good plan, return the plan."""
-        X, U, S = self._split(ws.w)
+        X, U, _ = self._split(ws.w)
         U = np.minimum(np.maximum(U, self._thrust_lo), self._thrust_hi)
         self._warm = ws
         self._last_good = ws
@@ -562,7 +561,6 @@ class MpcSolver:
             iterations=iterations,
             solve_ms=(time.perf_counter() - t0) * 1e3,
             attempts=attempts,
-            max_slack_m=float(S.max()) if S.size else 0.0,
             backend=backend,
         )
 

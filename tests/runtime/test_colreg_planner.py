@@ -36,7 +36,7 @@ def _step(planner, guidance, state, t_s, vessels):
     ref = guidance.reference(state, STEPS, STEP_S)
     base = OWN_RADIUS_M + MIN_SEPARATION_M + 0.5
     slots = [Obstacle(v.x_m, v.y_m, v.vx_m_s, v.vy_m_s, base + v.radius_m) for v in vessels]
-    return ref, planner.plan(state, t_s, ref, guidance, vessels, slots, STEP_S)
+    return ref, planner.decide(state, t_s, ref, guidance, vessels, slots, STEP_S)
 
 
 def _north(y_m: float = 0.0) -> np.ndarray:
@@ -54,8 +54,8 @@ def test_give_way_alters_to_starboard_and_passes_astern():
     ref, out = _step(planner, guidance, _north(), 0.0, [_crossing("starboard")])
     (d,) = out.decisions
     assert d.role == "crossing_give_way" and d.action == "give_way"
-    assert out.plan is not None and out.plan.side == STARBOARD
-    assert out.plan.approach_deg >= 30.0  # substantial, readily apparent
+    assert out.avoidance is not None and out.avoidance.side == STARBOARD
+    assert out.avoidance.approach_deg >= 30.0  # substantial, readily apparent
     # Every node is right of the route (east of x = 0), the far ones clearly so.
     assert np.all(out.reference[:, 0] >= -1e-9)
     assert out.reference[-1, 0] > 3.0
@@ -67,7 +67,7 @@ def test_head_on_alters_to_starboard():
     head_on = Vessel(0.0, 200.0, 0.0, -1.5, 3.0)
     _, out = _step(planner, guidance, _north(), 0.0, [head_on])
     assert out.decisions[0].role == "head_on"
-    assert out.plan is not None and out.plan.side == STARBOARD
+    assert out.avoidance is not None and out.avoidance.side == STARBOARD
     assert out.reference[-1, 0] > 3.0
 
 
@@ -77,7 +77,7 @@ def test_stand_on_keeps_the_reference_on_the_route_while_the_cpa_is_far_off():
     ref, out = _step(planner, guidance, _north(), 0.0, [_crossing("port")])
     (d,) = out.decisions
     assert d.role == "crossing_stand_on" and d.action == "stand_on"
-    assert out.plan is None
+    assert out.avoidance is None
     np.testing.assert_array_equal(out.reference, ref)  # not even deflected
 
 
@@ -98,19 +98,19 @@ def test_stand_on_acts_alone_late_and_never_to_port_for_a_port_vessel():
     else:
         pytest.fail("the stand-on vessel never acted")
     assert tcpa <= planner.config.stand_on_action_time_s
-    assert out.plan is not None and out.plan.side == STARBOARD
+    assert out.avoidance is not None and out.avoidance.side == STARBOARD
     assert np.all(out.reference[:, 0] >= -1e-9)  # no node to port of the route
 
 
 def test_role_is_released_and_the_boat_rejoins_the_route():
     planner, guidance = _planner(), _route()
     _, out = _step(planner, guidance, _north(), 0.0, [_crossing("starboard")])
-    assert out.plan is not None
+    assert out.avoidance is not None
     # Later: the boat is 30 m to starboard and the vessel far past on the port side.
     state = np.array([30.0, 150.0, math.pi / 2, SPEED_M_S, 0.0, 0.0])
     gone = Vessel(-120.0, 110.0, -1.5, 0.0, 3.0)
     _, out = _step(planner, guidance, state, 80.0, [gone])
-    assert out.plan is None and out.rejoining
+    assert out.avoidance is None and out.rejoining
     assert out.decisions[0].role == "none"
     assert out.reference[-1, 0] < 30.0 - 3.0  # heading back towards x = 0
 
