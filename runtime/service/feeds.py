@@ -158,13 +158,15 @@ class CurrentFeed:
     def update(
         self,
         state: VesselState,
-        xy_m: tuple[float, float],
+        xy_m: tuple[float, float] | None,
         ground_enu_m_s: np.ndarray,
         fix_s: float,
     ) -> np.ndarray:
+        """The current for this step; ``xy_m`` None: no plausible fix (the plausibility gate
+        rejected it), so nothing is folded in and the estimate stays as it is."""
         if self.estimator is None:
             return self.prior_enu_m_s
-        if fix_s > self._fix_s:
+        if xy_m is not None and fix_s > self._fix_s:
             self._fix_s = fix_s
             m = NavMeasurement(
                 fix_s,

@@ -84,7 +84,7 @@ from seadrone.firmware_bridge.vessel.settings import write_json_atomic
 from seadrone.runtime.control.controller import Controller
 from seadrone.runtime.control.route import Route, StartState, Waypoint, within_goal
 from seadrone.runtime.control.solver import STATUS_FALLBACK_NEUTRAL, STATUS_SOLVED, MpcSolver, Plan
-from seadrone.runtime.control.state_filter import PositionFilter
+from seadrone.runtime.control.state_filter import Plausibility
 from seadrone.runtime.service.config import RuntimeConfig
 from seadrone.runtime.service.feeds import CurrentFeed, MissionFeed, Traffic
 from seadrone.runtime.service.log import emit, jsonable, percentiles_ms, structured_logging
@@ -167,7 +167,8 @@ class ControlLoop:
             config.link.vehicle_component,
         )
         self.traffic = Traffic(telemetry, config.safety.ais_max_age_s)
-        self.position_filter = PositionFilter(config.filter)
+        self.plausibility = Plausibility.for_profile(config.vehicle.profile, config.filter)
+        self.position_filter = self.plausibility.position_filter
         self.current = CurrentFeed(config.current, config.vehicle.profile)
         self.period_s = config.controller.control_period_s
         self.stats = LoopStats()
@@ -334,12 +335,27 @@ class ControlLoop:
         raw_xy = (float(x[0]), float(x[1]))
         fix_s = self._position_received_s(state, now_s)
         self._step_fix_s = fix_s
-        ground_enu_m_s = ground_velocity_from_body(x[3], x[4], x[2])
-        current_enu_m_s = self.current.update(state, raw_xy, ground_enu_m_s, fix_s)
-        x[0], x[1] = self.position_filter.update(x[0], x[1], ground_enu_m_s, fix_s, now_s)
+        # Plausibility before use (state_filter.py): a rejected fix, speed or yaw rate never
+        # reaches the filter's correction, the current estimator or the guidance.
+        verdict = self.plausibility.check(
+            x, ground_velocity_from_body(x[3], x[4], x[2]), fix_s, now_s
+        )
+        if verdict.rejected:
+            record["rejected"] = list(verdict.rejected)
+        if verdict.new_streak:
+            emit(logging.WARNING, "implausible", "; ".join(verdict.rejected), fix_s=fix_s)
+        if verdict.neutral_reason is not None:
+            self._send_neutral(NeutralReason.STALE_TELEMETRY, verdict.neutral_reason, record)
+            return
+        ground_enu_m_s = verdict.ground_enu_m_s
+        current_enu_m_s = self.current.update(
+            state, raw_xy if verdict.fix_used else None, ground_enu_m_s, fix_s
+        )
+        x[0], x[1] = verdict.xy_m
+        x[5] = verdict.r_rad_s
         # The MPC's u, v are through the water: over ground less the current.
         x[3], x[4] = body_velocity_from_ground(ground_enu_m_s, x[2], current_enu_m_s)
-        vessels = self.traffic.vessels(now_s, (state.x_m, state.y_m), self.solver.slots)
+        vessels = self.traffic.vessels(now_s, (float(x[0]), float(x[1])), self.solver.slots)
         plan = controller.step(x, now_s - self._t0_s, vessels, current_enu_m_s)
         self._note_solver(plan)
         self.stats.solve_ms.append(plan.solve_ms)
@@ -655,6 +671,7 @@ class ControlLoop:
             "vehicle_setups": self.session.setups,
             "mission": self._mission_summary(),
             "current": self.current.summary(),
+            "implausible": self.plausibility.summary(),
             "link": {
                 "transport_opens": ls.transport_opens,
                 "transport_losses": ls.transport_losses,

@@ -110,6 +110,11 @@ def test_position_filter_smooths_fix_noise_without_lagging_a_moving_boat():
         errors.append(np.hypot(x - (truth[0] + v[0] * 0.05), y - truth[1]))
     steady = np.array(errors[100:])
     assert steady.mean() < 0.1  # raw fixes: 0.25 m mean error
-    # A jump (a new origin, a glitch) restarts from the fix instead of gliding to it.
+    # A jump the boat cannot have made is rejected (the estimate coasts on); a sustained,
+    # self-consistent one is accepted after reacquire_fixes (state_filter.py's docstring).
     x, _ = f.update(100.0, 0.0, v, 40.1, 40.1)
-    assert x == 100.0 and f.restarts == 1
+    assert x == pytest.approx(60.15, abs=0.2) and f.rejected == 1 and f.restarts == 0
+    for k in range(2, 6):
+        t = 40.0 + 0.1 * k
+        x, _ = f.update(100.0 + v[0] * 0.1 * (k - 1), 0.0, v, t, t)
+    assert f.restarts == 1 and x == pytest.approx(100.6)
