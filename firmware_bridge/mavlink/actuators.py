@@ -52,6 +52,8 @@ class NeutralReason(enum.Enum):
     WRONG_MODE = "vehicle not in MANUAL"
     SHUTDOWN = "shutdown"
     LINK_LOST = "vehicle link lost"
+    VEHICLE_SETUP = "vehicle set-up in progress"
+    NO_MISSION = "no mission to fly"
 
 
 @dataclass(frozen=True)

@@ -13,9 +13,12 @@ Typical use from the runtime::
         link.set_message_interval(MSG_ID_ATTITUDE, rate_hz=10.0)   # waits for COMMAND_ACK
         link.add_listener(telemetry.update)                         # msg, received_s
 
-All times are ``time.monotonic()`` seconds. One I/O thread reads, decodes, dispatches and
-sends our heartbeat; any thread may send. Only messages from the configured vehicle system
-id reach listeners and waiters (others are counted in :class:`LinkStats`).
+All times are the link's clock's seconds (``clock.py``: ``time.monotonic()`` by default). One
+I/O thread reads, decodes, dispatches and sends our heartbeat; any thread may send. With
+``io_thread=False`` (lockstep, on a simulated clock) there is no I/O thread: whoever drives
+the clock calls :meth:`Link.pump`, which does one non-blocking pass of the same work.
+Only messages from the configured vehicle system id reach listeners and waiters (others are
+counted in :class:`LinkStats`).
 
 System ids: ArduPilot accepts ``RC_CHANNELS_OVERRIDE`` only from ``SYSID_MYGCS`` (default
 255), and its GCS failsafe counts heartbeats from that id. So the link's *source system* is
@@ -30,10 +33,10 @@ from __future__ import annotations
 import logging
 import math
 import threading
-import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, replace
 
+from seadrone.firmware_bridge.mavlink.clock import WALL_CLOCK, Clock
 from seadrone.firmware_bridge.mavlink.codec import (
     Codec,
     Message,
@@ -250,8 +253,16 @@ class Link:
     ``close()`` stops it. The object is also a context manager.
     """
 
-    def __init__(self, settings: LinkSettings, transport: Transport | None = None) -> None:
+    def __init__(
+        self,
+        settings: LinkSettings,
+        transport: Transport | None = None,
+        clock: Clock | None = None,
+        io_thread: bool = True,
+    ) -> None:
         self.settings = settings
+        self.clock: Clock = clock or WALL_CLOCK
+        self.io_thread = io_thread
         self.transport: Transport = transport or make_transport(settings.endpoint, settings.baud)
         key = load_signing_key(settings.signing_key_path) if settings.signing_key_path else None
         # SiK radios inject unsigned RADIO_STATUS frames; ArduPilot accepts those too.
@@ -272,21 +283,28 @@ class Link:
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._tlog: TlogWriter | None = None
+        self._opened = False
+        self._next_open_s = 0.0
+        self._next_heartbeat_s = 0.0
 
     # --- lifecycle -------------------------------------------------------------------
 
     def open(self) -> Link:
-        if self._thread is not None:
+        if self._opened:
             return self
+        self._opened = True
         if self.settings.tlog_path:
             self._tlog = TlogWriter(self.settings.tlog_path)
         self._stop.clear()
-        self._thread = threading.Thread(target=self._run, name="mavlink-link", daemon=True)
-        self._thread.start()
+        self._next_open_s = self._next_heartbeat_s = 0.0
+        if self.io_thread:
+            self._thread = threading.Thread(target=self._run, name="mavlink-link", daemon=True)
+            self._thread.start()
         return self
 
     def close(self) -> None:
         self._stop.set()
+        self._opened = False
         if self._thread is not None:
             self._thread.join(timeout=5.0)
             self._thread = None
@@ -304,10 +322,9 @@ class Link:
 
     # --- state -----------------------------------------------------------------------
 
-    @staticmethod
-    def now_s() -> float:
+    def now_s(self) -> float:
         """The clock every ``received_s`` and age on this link uses."""
-        return time.monotonic()
+        return self.clock.now_s()
 
     @property
     def connected(self) -> bool:
@@ -391,25 +408,7 @@ class Link:
                     f"no heartbeat from system {self.settings.vehicle_system} within "
                     f"{timeout_s:.1f} s on {self.transport.description}"
                 )
-            time.sleep(0.02)
-
-    def wait_message(
-        self,
-        msg_type: str,
-        timeout_s: float,
-        condition: Callable[[Message], bool] | None = None,
-    ) -> Message:
-        """The next vehicle message of ``msg_type`` (and matching ``condition``) that arrives
-        after this call; :class:`MessageTimeout` if none within ``timeout_s``."""
-        waiter = self._add_waiter(
-            lambda m: m.get_type() == msg_type and (condition is None or condition(m))
-        )
-        try:
-            if waiter.event.wait(timeout_s) and waiter.msg is not None:
-                return waiter.msg
-        finally:
-            self._remove_waiter(waiter)
-        raise MessageTimeout(f"no {msg_type} within {timeout_s:.1f} s")
+            self.clock.sleep(0.02)
 
     def command_long(
         self,
@@ -453,7 +452,7 @@ class Link:
                     )
                 )
                 deadline = self.now_s() + per_try_s
-                while waiter.event.wait(max(0.0, deadline - self.now_s())):
+                while self.clock.wait(waiter.event, deadline - self.now_s()):
                     ack = waiter.msg
                     assert ack is not None
                     if ack.result == mavlink2.MAV_RESULT_IN_PROGRESS:
@@ -490,7 +489,7 @@ class Link:
         waiter = self._add_waiter(lambda m: m.get_msgId() == message_id)
         try:
             self.command_long(mavlink2.MAV_CMD_REQUEST_MESSAGE, (message_id,))
-            if waiter.event.wait(wait_s) and waiter.msg is not None:
+            if self.clock.wait(waiter.event, wait_s) and waiter.msg is not None:
                 return waiter.msg
         finally:
             self._remove_waiter(waiter)
@@ -555,7 +554,7 @@ class Link:
             )
             try:
                 self.send(request)
-                if waiter.event.wait(per_try_s) and waiter.msg is not None:
+                if self.clock.wait(waiter.event, per_try_s) and waiter.msg is not None:
                     return waiter.msg
             finally:
                 self._remove_waiter(waiter)
@@ -583,44 +582,57 @@ class Link:
         log.warning("link lost: %s (will reopen)", reason)
 
     def _run(self) -> None:
-        next_open_s = 0.0
-        next_heartbeat_s = 0.0
         while not self._stop.is_set():
-            now = self.now_s()
-            if not self.transport.is_open:
-                if now < next_open_s:
-                    self._stop.wait(min(0.05, next_open_s - now))
-                    continue
-                next_open_s = now + self.settings.reconnect_period_s
-                try:
-                    with self._tx_lock:
-                        self.transport.open()
-                except OSError as e:
-                    with self._lock:
-                        self._stats.last_error = str(e)
-                    continue
-                with self._lock:
-                    self._stats.transport_opens += 1
-                log.info("link open: %s", self.transport.description)
-                next_heartbeat_s = now
-            if now >= next_heartbeat_s:
-                # Resync instead of bursting if the thread was starved.
-                next_heartbeat_s = max(
-                    next_heartbeat_s + self.settings.heartbeat_period_s,
-                    now + 0.5 * self.settings.heartbeat_period_s,
-                )
-                try:
-                    self.send(companion_heartbeat())
-                except LinkDownError:
-                    continue
+            self._service(blocking=True)
+
+    def pump(self) -> None:
+        """Lockstep (``io_thread=False``): one non-blocking pass of the I/O thread's work:
+        reopen a lost transport when due, send our heartbeat when due by the clock, read and
+        dispatch everything that has arrived, update the vehicle watch."""
+        if self._opened:
+            self._service(blocking=False)
+
+    def _service(self, blocking: bool) -> None:
+        now = self.now_s()
+        if not self.transport.is_open:
+            if now < self._next_open_s:
+                if blocking:
+                    self._stop.wait(min(0.05, self._next_open_s - now))
+                return
+            self._next_open_s = now + self.settings.reconnect_period_s
             try:
-                data = self.transport.read(min(0.05, max(0.0, next_heartbeat_s - now)))
+                with self._tx_lock:
+                    self.transport.open()
+            except OSError as e:
+                with self._lock:
+                    self._stats.last_error = str(e)
+                return
+            with self._lock:
+                self._stats.transport_opens += 1
+            log.info("link open: %s", self.transport.description)
+            self._next_heartbeat_s = now
+        if now >= self._next_heartbeat_s:
+            # Resync instead of bursting if the thread was starved.
+            self._next_heartbeat_s = max(
+                self._next_heartbeat_s + self.settings.heartbeat_period_s,
+                now + 0.5 * self.settings.heartbeat_period_s,
+            )
+            try:
+                self.send(companion_heartbeat())
+            except LinkDownError:
+                return
+        timeout_s = min(0.05, max(0.0, self._next_heartbeat_s - now)) if blocking else 0.0
+        while True:
+            try:
+                data = self.transport.read(timeout_s)
             except TransportLost as e:
                 self._note_loss(str(e))
-                continue
+                return
             if data:
                 self._handle_bytes(data)
-            self._update_watch()
+            if blocking or not data:
+                break
+        self._update_watch()
 
     def _handle_bytes(self, data: bytes) -> None:
         received_s = self.now_s()

@@ -41,8 +41,8 @@ from __future__ import annotations
 import json
 import logging
 import math
-import queue
-import time
+import threading
+from collections import deque
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass, field, replace
@@ -223,6 +223,24 @@ class MissionSettings:
             raise ValueError(f"retries must be >= 0, got {self.retries}")
 
 
+class _Inbox:
+    """Messages from the link's listener to a waiting exchange (waits on the link's clock)."""
+
+    def __init__(self) -> None:
+        self._items: deque[Message] = deque()
+        self._lock = threading.Lock()
+        self.arrived = threading.Event()
+
+    def put(self, msg: Message) -> None:
+        with self._lock:
+            self._items.append(msg)
+        self.arrived.set()
+
+    def pop(self) -> Message | None:
+        with self._lock:
+            return self._items.popleft() if self._items else None
+
+
 class MissionClient:
     """Download, upload and clear the vehicle's mission over an open :class:`Link`.
 
@@ -249,8 +267,8 @@ class MissionClient:
         )
 
     @contextmanager
-    def _inbox(self) -> Iterator[queue.Queue[Message]]:
-        inbox: queue.Queue[Message] = queue.Queue()
+    def _inbox(self) -> Iterator[_Inbox]:
+        inbox = _Inbox()
 
         def listener(msg: Message, _received_s: float) -> None:
             if self._ours(msg):
@@ -264,24 +282,25 @@ class MissionClient:
 
     def _await(
         self,
-        inbox: queue.Queue[Message],
+        inbox: _Inbox,
         accept: Callable[[Message], bool],
         deadline_s: float,
     ) -> Message | None:
+        clock = self.link.clock
         while True:
-            remaining = deadline_s - time.monotonic()
-            if remaining <= 0.0:
-                return None
-            try:
-                msg = inbox.get(timeout=remaining)
-            except queue.Empty:
-                return None
+            inbox.arrived.clear()  # before looking: a message put after this sets it again
+            msg = inbox.pop()
+            if msg is None:
+                remaining = deadline_s - clock.now_s()
+                if remaining <= 0.0 or not clock.wait(inbox.arrived, remaining):
+                    return None
+                continue
             if accept(msg):
                 return msg
 
     def _exchange(
         self,
-        inbox: queue.Queue[Message],
+        inbox: _Inbox,
         request: Message,
         accept: Callable[[Message], bool],
         stage: str,
@@ -292,7 +311,7 @@ class MissionClient:
             if attempt:
                 log.info("mission: resending for %s (item %s), attempt %d", stage, seq, attempt + 1)
             self.link.send(request)
-            got = self._await(inbox, accept, time.monotonic() + self.settings.item_timeout_s)
+            got = self._await(inbox, accept, self.link.clock.now_s() + self.settings.item_timeout_s)
             if got is not None:
                 return got
         raise MissionTimeout(stage, seq, tries)
@@ -311,7 +330,7 @@ class MissionClient:
             self._send_ack(int(mavlink2.MAV_MISSION_ACCEPTED))
         return n
 
-    def _request_count(self, inbox: queue.Queue[Message]) -> int:
+    def _request_count(self, inbox: _Inbox) -> int:
         ts, tc = self._target()
         reply = self._exchange(
             inbox,
@@ -380,7 +399,7 @@ class MissionClient:
                     lambda m: (
                         m.get_type() in ("MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK")
                     ),
-                    time.monotonic() + per_try_s,
+                    self.link.clock.now_s() + per_try_s,
                 )
                 if got is None:
                     attempts += 1
@@ -537,10 +556,6 @@ class MissionProgress:
             else:
                 self._report(self.route.trailing)
                 self._set_current(wps[-1].seq, now_s)
-
-    @property
-    def target_index(self) -> int:
-        return self._target
 
     def tick(self, now_s: float) -> None:
         if self.current_seq >= 0 and now_s - self._last_sent_s >= self.period_s:

@@ -172,10 +172,6 @@ class UdpTransport:
             raise TransportLost(f"{self.description}: not open")
         return int(self._sock.getsockname()[1])
 
-    @property
-    def peer(self) -> tuple[str, int] | None:
-        return self._peer
-
     def open(self) -> None:
         sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)

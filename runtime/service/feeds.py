@@ -53,8 +53,7 @@ class MissionFeed:
 
     def start(self) -> MissionFeed:
         self._remove_listener = self.link.add_listener(self._on_message)
-        self._thread = threading.Thread(target=self._run, name="mission-feed", daemon=True)
-        self._thread.start()
+        self._thread = self.link.clock.start_thread(self._run, "mission-feed")
         return self
 
     def stop(self) -> None:
@@ -63,7 +62,7 @@ class MissionFeed:
         if self._remove_listener is not None:
             self._remove_listener()
         if self._thread is not None:
-            self._thread.join(timeout=5.0)
+            self.link.clock.join(self._thread, 5.0)
             self._thread = None
 
     def _on_message(self, msg: Message, _received_s: float) -> None:
@@ -75,9 +74,10 @@ class MissionFeed:
             self._poke.set()
 
     def _run(self) -> None:
+        clock = self.link.clock  # every wait on the link's clock (simulated in lockstep)
         while not self._stop.is_set():
             if not self.link.vehicle().alive:
-                self._stop.wait(0.2)
+                clock.wait(self._stop, 0.2)
                 continue
             self._poke.clear()
             try:
@@ -85,7 +85,7 @@ class MissionFeed:
             except (LinkError, OSError) as e:
                 self.failures += 1
                 emit(logging.WARNING, "mission", f"mission download failed: {e}", ok=False)
-                self._stop.wait(1.0)
+                clock.wait(self._stop, 1.0)
                 continue
             self.downloads += 1
             with self._lock:
@@ -103,7 +103,7 @@ class MissionFeed:
                     version=version,
                     items=len(items),
                 )
-            self._poke.wait(self.poll_period_s)
+            clock.wait(self._poke, self.poll_period_s)
 
 
 # --- obstacles -------------------------------------------------------------------------
@@ -124,8 +124,10 @@ class Traffic:
                 continue  # the same report again: fold each one in once
             self._ingested_s[c.mmsi] = c.received_s
             vx, vy = c.speed_m_s * math.cos(c.yaw_rad), c.speed_m_s * math.sin(c.yaw_rad)
+            # The hull's circle, placed from the antenna offsets (AisContact).
+            cx, cy = c.centre_xy_m
             self.tracker.ingest(
-                EnuObservation(c.mmsi, c.received_s, c.x_m, c.y_m, vx, vy, c.radius_m, "ais")
+                EnuObservation(c.mmsi, c.received_s, cx, cy, vx, vy, c.radius_m, "ais")
             )
         for gone in self.tracker.expire(now_s):
             self._ingested_s.pop(int(gone), None)

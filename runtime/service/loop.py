@@ -17,7 +17,12 @@ shifted in time) and logged as a solver fallback.
 Timing. Step k is released at ``t0 + k·P`` and must have put its override on the wire by
 ``t0 + (k+1)·P``; a step that ends later is a *deadline miss*, and the loop then skips to the
 next grid point in the future (it never bursts to catch up, and never drifts: the grid is
-fixed on ``time.monotonic()``). *Latency* is the time from the arrival of the
+fixed on the loop's clock). The clock is a constructor argument (``firmware_bridge/mavlink/
+clock.py``): ``WallClock`` (``time.monotonic()``) on the boat, a ``LockstepClock`` in the
+lockstep harness (``runtime/evaluation/lockstep.py``), where waiting for a release drives the
+simulated world up to it and a step's computing (the solve) costs no simulated time.
+``run()`` may be called again after it returned: it goes on on the same grid.
+*Latency* is the time from the arrival of the
 ``GLOBAL_POSITION_INT`` the step used (the link thread's receive stamp) to the write of the
 override it produced.
 
@@ -33,7 +38,8 @@ is there and then every ``poll_period_s``, at once too when a MISSION_ACK from t
 to someone else (a ground station finishing an upload) is seen; a mission whose items
 differ from the last one is a new version, and the loop then rebuilds the route from where
 the boat is. Until there is a mission with a waypoint, neutral thrust goes out (reason
-``link_lost``, detail "no mission"). With ``vehicle``, progress goes back on the link:
+``no_mission``). While the vehicle session sets the vehicle up, the reason is
+``vehicle_setup``. With ``vehicle``, progress goes back on the link:
 MISSION_CURRENT (the target item, on change and at 1 Hz) and MISSION_ITEM_REACHED for every
 item in order (a waypoint when the boat is within its acceptance radius or has passed it
 along the route; other items when the leg after them starts). Events: ``mission``,
@@ -52,7 +58,6 @@ import logging
 import math
 import signal
 import threading
-import time
 from collections import Counter, deque
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -63,6 +68,7 @@ import numpy as np
 
 from seadrone.exit_codes import ExitCode
 from seadrone.firmware_bridge.mavlink.actuators import GuardedPwm, NeutralReason, ThrustCommander
+from seadrone.firmware_bridge.mavlink.clock import Clock
 from seadrone.firmware_bridge.mavlink.link import Link, LinkDownError, VehicleStatus
 from seadrone.firmware_bridge.mavlink.mission import (
     MissionItem,
@@ -96,7 +102,8 @@ log = logging.getLogger(__name__)
 _GPI = "GLOBAL_POSITION_INT"
 #: Percentiles are over the most recent steps (10 Hz × 200 000 ≈ 5.5 h); counts are totals.
 _SAMPLES_KEPT = 200_000
-#: A gap in control longer than this restarts the solver cold: its warm start no longer fits.
+#: A gap in control longer than this restarts the solver cold (``Controller.restart``): its
+#: warm start no longer fits; the route's progress and the COLREG planner's roles stay.
 _REENGAGE_RESET_S = 1.0
 #: After the last neutral on shutdown, let the vehicle apply it before the channels go back.
 _RELEASE_DELAY_S = 0.1
@@ -149,8 +156,10 @@ class ControlLoop:
         session: VehicleSession,
         notifier: ServiceNotifier | None = None,
         mission_feed: MissionFeed | None = None,
+        clock: Clock | None = None,
     ) -> None:
         self.config = config
+        self.clock: Clock = clock or link.clock
         self.mission_feed = mission_feed
         self.active_mission: _ActiveMission | None = None
         self._route_cache: tuple[int, MissionRoute] | None = None
@@ -175,9 +184,10 @@ class ControlLoop:
         self.controller: Controller | None = None
         self.route: Route | None = None
         self._t0_s = 0.0
+        self._grid_s: float | None = None  # release k is at _grid_s + k * period
+        self._k = 0
         self._last_engaged_s = -math.inf
         self._neutral: NeutralReason | None = None
-        self._neutral_detail = ""
         self._solver_status = STATUS_SOLVED
         self._link_up: bool | None = None
         self._vehicle_alive: bool | None = None
@@ -190,19 +200,22 @@ class ControlLoop:
     def run(self, stop: threading.Event) -> LoopStats:
         period = self.period_s
         deadline_s = self.config.loop.deadline_s or period
-        self._t0_s = time.monotonic()
-        grid_s = self._t0_s  # release k is at grid_s + k * period
-        k = 0
-        self.notifier.ready(f"running at {1.0 / period:g} Hz")
+        clock = self.clock
+        if self._grid_s is None:
+            self._t0_s = clock.now_s()
+            self._grid_s, self._k = self._t0_s, 0
+            self.notifier.ready(f"running at {1.0 / period:g} Hz")
+        else:  # called again: go on at the next grid point in the future
+            self._k = max(self._k, int(math.floor((clock.now_s() - self._grid_s) / period)) + 1)
+        grid_s, k = self._grid_s, self._k
         while not stop.is_set():
             release_s = grid_s + k * period
-            wait_s = release_s - time.monotonic()
-            if wait_s > 0.0 and stop.wait(wait_s):
+            if clock.wait_until(release_s, stop):
                 break
-            start_s = time.monotonic()
+            start_s = clock.now_s()
             self._step_fix_s = None
             self._step(start_s, start_s - release_s)
-            end_s = time.monotonic()
+            end_s = clock.now_s()
             self.stats.step_ms.append((end_s - start_s) * 1e3)
             self.notifier.watchdog(end_s)
             if end_s > release_s + deadline_s:
@@ -225,6 +238,7 @@ class ControlLoop:
             else:
                 k += 1
             grid_s += self._phase_correction_s(release_s)
+            self._grid_s, self._k = grid_s, k
         return self.stats
 
     def _phase_correction_s(self, release_s: float) -> float:
@@ -307,7 +321,7 @@ class ControlLoop:
         if not vehicle.alive:
             return NeutralReason.LINK_LOST, f"no heartbeat for {vehicle.heartbeat_age_s:.1f} s"
         if not self.session.ready.is_set():
-            return NeutralReason.LINK_LOST, "vehicle set-up in progress"
+            return NeutralReason.VEHICLE_SETUP, "vehicle set-up in progress"
         if not vehicle.armed:
             return NeutralReason.DISARMED, "vehicle disarmed"
         if vehicle.custom_mode != self.config.vehicle.custom_mode:
@@ -379,7 +393,7 @@ class ControlLoop:
             record["thrust_n"] = [round(float(v), 2) for v in plan.thrust_n]
             if not pwm.neutral:
                 self.current.applied(plan.thrust_n)
-        sent_s = time.monotonic()
+        sent_s = self.clock.now_s()
         # The command is out: the real-time-iteration backend linearises for the next step
         # now, off the latency path (a no-op for the other backends).
         controller.prepare()
@@ -443,10 +457,10 @@ class ControlLoop:
             self.controller = None
             self.active_mission = None
         if version == 0:
-            self._send_neutral(NeutralReason.LINK_LOST, "no mission from the vehicle yet", record)
+            self._send_neutral(NeutralReason.NO_MISSION, "no mission from the vehicle yet", record)
             return True
         if not self._route(version, items).waypoints:
-            self._send_neutral(NeutralReason.LINK_LOST, "no mission: no waypoint in it", record)
+            self._send_neutral(NeutralReason.NO_MISSION, "no mission: no waypoint in it", record)
             return True
         return False
 
@@ -529,13 +543,10 @@ class ControlLoop:
                 origin=[origin.latitude_deg, origin.longitude_deg],
             )
         elif now_s - self._last_engaged_s > _REENGAGE_RESET_S:
-            # Back after a pause: keep the route's progress, restart the solver cold (its
-            # warm start and the previous thrust describe a boat that has since drifted).
-            c = self.controller
-            self.solver.reset()
-            self.controller = Controller(
-                c.solver, c.guidance, c.profile, c.config, c.min_separation_m
-            )
+            # Back after a pause: the solver restarts cold and the previous thrust is
+            # forgotten (both describe a boat that has since drifted); the route's progress
+            # and the COLREG planner's held roles and latched sides stay.
+            self.controller.restart()
             emit(
                 logging.INFO, "engaged", "control re-engaged", paused_s=now_s - self._last_engaged_s
             )
@@ -571,7 +582,6 @@ class ControlLoop:
             )
             self.notifier.status(f"neutral: {reason.value}")
         self._neutral = reason
-        self._neutral_detail = detail
 
     def _note_solver(self, plan: Plan) -> None:
         if not plan.ok:
@@ -609,7 +619,7 @@ class ControlLoop:
         try:
             self.commander.send_neutral(NeutralReason.SHUTDOWN)
             sent_neutral = True
-            time.sleep(_RELEASE_DELAY_S)
+            self.clock.sleep(_RELEASE_DELAY_S)
             self.commander.release()
             released = True
         except LinkDownError as e:

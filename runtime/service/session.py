@@ -34,30 +34,30 @@ class VehicleSession:
         self.setups = 0
 
     def start(self) -> VehicleSession:
-        self._thread = threading.Thread(target=self._run, name="vehicle-session", daemon=True)
-        self._thread.start()
+        self._thread = self.link.clock.start_thread(self._run, "vehicle-session")
         return self
 
     def stop(self) -> None:
         self._stop.set()
         if self._thread is not None:
-            self._thread.join(timeout=5.0)
+            self.link.clock.join(self._thread, 5.0)
             self._thread = None
 
     def _run(self) -> None:
+        clock = self.link.clock  # every wait on the link's clock (simulated in lockstep)
         while not self._stop.is_set():
             if not self.link.vehicle().alive:
                 self.ready.clear()
-                self._stop.wait(0.05)
+                clock.wait(self._stop, 0.05)
                 continue
             if self.ready.is_set():
-                self._stop.wait(0.1)
+                clock.wait(self._stop, 0.1)
                 continue
             try:
                 self._setup()
             except LinkError as e:
                 emit(logging.WARNING, "vehicle_setup", f"vehicle set-up failed: {e}", ok=False)
-                self._stop.wait(1.0)
+                clock.wait(self._stop, 1.0)
                 continue
             self.setups += 1
             self.ready.set()
