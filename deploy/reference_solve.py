@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import os
 import platform
 import statistics
@@ -30,7 +29,8 @@ import sys
 import numpy as np
 
 from seadrone.firmware_bridge.vessel.profile import load_profile
-from seadrone.runtime.control.guidance import GuidanceConfig, RouteGuidance
+from seadrone.runtime.control.reference_problem import reference_guidance
+from seadrone.runtime.control.reference_problem import reference_problem as shared_reference_problem
 from seadrone.runtime.control.solver import (
     FAST_LIBRARY_ENV,
     LIBRARY_ENV,
@@ -44,18 +44,10 @@ from seadrone.runtime.control.solver_types import BACKENDS
 FAST_STEP_PERIOD_S = 0.1  # the runtime's control period
 
 
-def reference_problem(solver: MpcSolver):  # type: ignore[no-untyped-def]
-    """Same numbers as tests/design/test_generated_vs_interpreted.py::reference_problem."""
-    state = np.array([2.0, 1.0, 0.4, 1.2, 0.05, 0.02])
-    ref = _guidance().reference(state, solver.steps, solver.step_s)
-    obstacles = [Obstacle(15.0, 10.0, 0.0, 0.0, 7.5)]
-    return state, ref, obstacles
-
-
-def _guidance() -> RouteGuidance:
-    return RouteGuidance.from_goal(
-        (0.0, 0.0), [(45.0, 40.0, None)], math.radians(45), GuidanceConfig()
-    )
+def reference_problem(solver: MpcSolver) -> tuple[np.ndarray, np.ndarray, list[Obstacle]]:
+    """runtime/control/reference_problem.py with its reference for this solver's horizon."""
+    state, guidance, obstacles = shared_reference_problem()
+    return state, guidance.reference(state, solver.steps, solver.step_s), obstacles
 
 
 def fast_second_step(solver: MpcSolver, first: Plan, obstacles: list[Obstacle]) -> Plan:
@@ -65,7 +57,7 @@ def fast_second_step(solver: MpcSolver, first: Plan, obstacles: list[Obstacle]) 
     solver.prepare_next(period_s)
     a = period_s / solver.step_s
     state = (1.0 - a) * first.trajectory[0] + a * first.trajectory[1]
-    ref = _guidance().reference(state, solver.steps, solver.step_s)
+    ref = reference_guidance().reference(state, solver.steps, solver.step_s)
     return solver.solve(state, ref, obstacles, first.thrust_n, elapsed_s=period_s)
 
 

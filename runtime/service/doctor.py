@@ -56,24 +56,20 @@ from seadrone.firmware_bridge.mavlink.ardupilot import (
 from seadrone.firmware_bridge.mavlink.codec import mavlink2
 from seadrone.firmware_bridge.mavlink.link import Link, LinkError, MessageTimeout, VehicleTimeout
 from seadrone.firmware_bridge.mavlink.transport import Endpoint
-from seadrone.runtime.control.guidance import GuidanceConfig, RouteGuidance
+from seadrone.runtime.control.reference_problem import reference_problem
 from seadrone.runtime.control.solver import (
     DEFAULT_FAST_LIBRARY,
     DEFAULT_LIBRARY,
     FAST_LIBRARY_ENV,
     LIBRARY_ENV,
     MpcSolver,
-    Obstacle,
 )
 from seadrone.runtime.control.solver_types import MANIFEST, SolverLoadError
 from seadrone.runtime.service.log import jsonable
 
 if TYPE_CHECKING:
-    import numpy as np
-
     from seadrone.firmware_bridge.mavlink.link import Link, LinkStats, VehicleStatus
-    from seadrone.runtime.control.guidance import RouteGuidance
-    from seadrone.runtime.control.solver import MpcSolver, Obstacle, Plan
+    from seadrone.runtime.control.solver import MpcSolver, Plan
     from seadrone.runtime.service.config import RuntimeConfig
 
 # The heavy modules (numpy, cffi, pymavlink) are imported where they are used, so that the
@@ -639,23 +635,6 @@ def check_vehicle(config: RuntimeConfig, timeout_s: float) -> list[Check]:
 # --- the solver ----------------------------------------------------------------------------
 
 
-def reference_problem(
-    solver: MpcSolver,
-) -> tuple[np.ndarray, RouteGuidance, list[Obstacle]]:
-    """The problem of tests/design/test_generated_vs_interpreted.py (and
-    deploy/reference_solve.py), casadi-free: a boat under way mid-manoeuvre, the goal ahead at
-    45°, one stationary obstacle near the route. Returns the state, the route's guidance (it
-    gives the reference for any state) and the obstacles."""
-    import numpy as np
-
-    state = np.array([2.0, 1.0, 0.4, 1.2, 0.05, 0.02])
-    guidance = RouteGuidance.from_goal(
-        (0.0, 0.0), [(45.0, 40.0, None)], math.radians(45), GuidanceConfig()
-    )
-    obstacles = [Obstacle(15.0, 10.0, 0.0, 0.0, 7.5)]
-    return state, guidance, obstacles
-
-
 @dataclass(frozen=True)
 class ReferenceRun:
     cold: Plan
@@ -671,7 +650,7 @@ def run_reference(solver: MpcSolver, period_s: float, steps: int = FOLLOW_ON_STE
     them: the boat moved along the plan by one period, the warm start shifted, and for RTI the
     preparation done between steps (off the timed path, as in the loop)."""
     solver.reset()
-    state, guidance, obstacles = reference_problem(solver)
+    state, guidance, obstacles = reference_problem()
     ref = guidance.reference(state, solver.steps, solver.step_s)
     cold = solver.solve(state, ref, obstacles, previous_thrust=(80.0, 90.0))
     plans: list[Plan] = []

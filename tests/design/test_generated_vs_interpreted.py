@@ -4,7 +4,6 @@ solve of the same problem, on Debian's Ipopt and on the 3.14 that the casadi whe
 from __future__ import annotations
 
 import json
-import math
 import os
 import subprocess
 import sys
@@ -16,21 +15,18 @@ import pytest
 
 from seadrone.design.codegen import build_solver
 from seadrone.design.ocp import load_config
-from seadrone.runtime.control.guidance import GuidanceConfig, RouteGuidance
-from seadrone.runtime.control.solver import MpcSolver, Obstacle
+from seadrone.runtime.control.reference_problem import (
+    reference_problem as shared_reference_problem,
+)
+from seadrone.runtime.control.solver import MpcSolver
 
 REPO = Path(__file__).resolve().parents[2]
 
 
 def reference_problem(solver: MpcSolver):
-    """A mid-manoeuvre problem: moving boat, goal ahead, one obstacle near the route."""
-    state = np.array([2.0, 1.0, 0.4, 1.2, 0.05, 0.02])
-    g = RouteGuidance.from_goal(
-        (0.0, 0.0), [(45.0, 40.0, None)], math.radians(45), GuidanceConfig()
-    )
-    ref = g.reference(state, solver.steps, solver.step_s)
-    obstacles = [Obstacle(15.0, 10.0, 0.0, 0.0, 7.5)]
-    return state, ref, obstacles
+    """runtime/control/reference_problem.py, with its reference for this solver's horizon."""
+    state, guidance, obstacles = shared_reference_problem()
+    return state, guidance.reference(state, solver.steps, solver.step_s), obstacles
 
 
 @pytest.fixture(scope="module")
