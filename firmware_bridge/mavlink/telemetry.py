@@ -68,7 +68,13 @@ _LPN = "LOCAL_POSITION_NED"
 @dataclass(frozen=True)
 class TelemetrySettings:
     """``origin`` None means "the first fix"; ages are how old a message may be before the
-    state counts as stale; ``current_enu_m_s`` is subtracted from the ground velocity."""
+    state counts as stale; ``current_enu_m_s`` is subtracted from the ground velocity.
+
+    ``max_ais_contacts``: AIS contacts held (by MMSI). When a flood of new MMSIs takes the
+    store past twice this, it is cut back to the ``max_ais_contacts`` nearest the own ship's
+    last state (amortised: one sort per ``max_ais_contacts`` new vessels); contacts older
+    than the caller's ``max_age_s`` are dropped at the same time. 256: eight times the
+    tracker's 32 nearest, 64 kB."""
 
     origin: GeodeticOrigin | None = None
     max_position_age_s: float = 0.5
@@ -76,6 +82,7 @@ class TelemetrySettings:
     max_local_age_s: float = 0.5
     use_local_velocity: bool = True
     current_enu_m_s: tuple[float, float] = (0.0, 0.0)
+    max_ais_contacts: int = 256
 
 
 @dataclass(frozen=True)
@@ -105,10 +112,40 @@ class StaleTelemetry(RuntimeError):
         super().__init__("; ".join(reasons))
 
 
+#: AIS dimension limits (ITU-R M.1371 message 5 fields: to bow / stern 9 bits, 0..511 m, to
+#: port / starboard 6 bits, 0..63 m; MAVLink's AIS_VESSEL carries them as uint16 / uint8).
+#: A report beyond these, or a hull longer than ``MAX_AIS_LENGTH_M`` (the largest ships
+#: afloat are ~460 m) or wider than ``MAX_AIS_BEAM_M``, is implausible: its dimensions are
+#: discarded (counted in ``Telemetry.implausible_ais``) and the vessel gets the tracker's
+#: default radius, so one absurd report (radius 62 km, 40 m away) cannot fill the planner's
+#: world with an obstacle no solve can get out of.
+MAX_AIS_TO_BOW_STERN_M = 511
+MAX_AIS_TO_SIDE_M = 63
+MAX_AIS_LENGTH_M = 500.0
+MAX_AIS_BEAM_M = 80.0
+#: AIS_VESSEL.heading (cdeg) at or above this is "not available".
+_AIS_HEADING_UNKNOWN_CDEG = 36000
+
+
 @dataclass(frozen=True)
 class AisContact:
     """One AIS_VESSEL report in the local frame. ``course_rad`` is nautical (0 = north,
-    clockwise); ``yaw_rad`` is the same direction in ENU."""
+    clockwise); ``yaw_rad`` is the same direction in ENU.
+
+    ``x_m, y_m`` is the reported position, the GNSS antenna; ``to_bow_m`` .. ``to_starboard_m``
+    are the antenna's distances to the hull's ends and sides (0 each = not known) and
+    ``heading_rad`` the nautical heading (None: not known). The hull is a rectangle of
+    ``length_m = to_bow + to_stern`` by ``beam_m = to_port + to_starboard``; the planner's
+    circle (:attr:`centre_xy_m`, :attr:`radius_m`) is:
+
+    * orientation known (heading, else course over ground): centred on the rectangle's centre,
+      ``(to_bow - to_stern) / 2`` ahead of the antenna and ``(to_starboard - to_port) / 2`` to
+      starboard, radius half the diagonal ``hypot(length, beam) / 2`` (the circumscribed
+      circle);
+    * orientation unknown: centred on the antenna with the radius of the circle about it that
+      encloses the hull in any orientation, ``hypot(max(bow, stern), max(port, starboard))``;
+    * no dimensions: ``radius_m`` None (the tracker's default radius applies).
+    """
 
     mmsi: int
     x_m: float
@@ -119,15 +156,65 @@ class AisContact:
     beam_m: float
     name: str
     received_s: float
+    to_bow_m: float = 0.0
+    to_stern_m: float = 0.0
+    to_port_m: float = 0.0
+    to_starboard_m: float = 0.0
+    heading_rad: float | None = None
+    course_known: bool = False
 
     @property
     def yaw_rad(self) -> float:
         return course_rad_to_yaw_rad(self.course_rad)
 
     @property
-    def radius_m(self) -> float:
-        """Half the larger of length and beam: the obstacle radius the planner uses."""
-        return 0.5 * max(self.length_m, self.beam_m)
+    def _orientation_rad(self) -> float | None:
+        """Nautical direction of the bow: the heading, else the course (None: unknown)."""
+        if self.heading_rad is not None:
+            return self.heading_rad
+        return self.course_rad if self.course_known else None
+
+    @property
+    def has_dimensions(self) -> bool:
+        return self.length_m > 0.0 or self.beam_m > 0.0
+
+    @property
+    def centre_xy_m(self) -> tuple[float, float]:
+        """ENU centre of the hull circle (see the class docstring)."""
+        bow = self._orientation_rad
+        if bow is None or not self.has_dimensions:
+            return self.x_m, self.y_m
+        ahead = 0.5 * (self.to_bow_m - self.to_stern_m)
+        to_starboard = 0.5 * (self.to_starboard_m - self.to_port_m)
+        # Nautical bow direction b: ahead = (sin b, cos b) in ENU, starboard = (cos b, -sin b).
+        sb, cb = math.sin(bow), math.cos(bow)
+        return (
+            self.x_m + ahead * sb + to_starboard * cb,
+            self.y_m + ahead * cb - to_starboard * sb,
+        )
+
+    @property
+    def radius_m(self) -> float | None:
+        """The obstacle radius the planner uses about :attr:`centre_xy_m` (class docstring)."""
+        if not self.has_dimensions:
+            return None
+        if self._orientation_rad is not None:
+            return 0.5 * math.hypot(self.length_m, self.beam_m)
+        return math.hypot(
+            max(self.to_bow_m, self.to_stern_m), max(self.to_port_m, self.to_starboard_m)
+        )
+
+
+def ais_dimensions_plausible(bow: float, stern: float, port: float, starboard: float) -> bool:
+    """Within what an AIS report can carry and what a ship can be (module constants)."""
+    return (
+        0 <= bow <= MAX_AIS_TO_BOW_STERN_M
+        and 0 <= stern <= MAX_AIS_TO_BOW_STERN_M
+        and 0 <= port <= MAX_AIS_TO_SIDE_M
+        and 0 <= starboard <= MAX_AIS_TO_SIDE_M
+        and bow + stern <= MAX_AIS_LENGTH_M
+        and port + starboard <= MAX_AIS_BEAM_M
+    )
 
 
 @dataclass
@@ -151,6 +238,10 @@ class Telemetry:
     _seen: dict[str, _Seen] = field(default_factory=dict, init=False, repr=False)
     _problems: dict[str, str] = field(default_factory=dict, init=False, repr=False)
     _contacts: dict[int, AisContact] = field(default_factory=dict, init=False, repr=False)
+    implausible_ais: int = field(default=0, init=False)
+    trimmed_ais: int = field(default=0, init=False)
+    _own_xy_m: tuple[float, float] = field(default=(0.0, 0.0), init=False, repr=False)
+    _ais_max_age_s: float = field(default=math.inf, init=False, repr=False)
 
     def __post_init__(self) -> None:
         if self.origin is None:
@@ -226,6 +317,7 @@ class Telemetry:
         u_m_s, v_m_s = body_velocity_from_ground(
             velocity_enu, yaw_rad, np.asarray(self.settings.current_enu_m_s)
         )
+        self._own_xy_m = (x_m, y_m)
         return VesselState(
             x_m,
             y_m,
@@ -242,8 +334,16 @@ class Telemetry:
         return math.inf if seen is None else now_s - seen.received_s
 
     def traffic(self, now_s: float, max_age_s: float = 10.0) -> list[AisContact]:
-        """AIS contacts heard within ``max_age_s``, by MMSI."""
-        return [c for _, c in sorted(self._contacts.items()) if now_s - c.received_s <= max_age_s]
+        """AIS contacts heard within ``max_age_s``, by MMSI (older ones are forgotten)."""
+        self._ais_max_age_s = max_age_s
+        contacts = list(self._contacts.items())
+        fresh = [(m, c) for m, c in contacts if now_s - c.received_s <= max_age_s]
+        if len(fresh) < len(contacts):
+            for m, c in contacts:
+                # Only if unchanged: the link thread may have replaced it meanwhile.
+                if now_s - c.received_s > max_age_s and self._contacts.get(m) is c:
+                    self._contacts.pop(m, None)
+        return [c for _, c in sorted(fresh)]
 
     def _update_ais(self, msg: Message, received_s: float) -> None:
         if self.origin is None:
@@ -255,7 +355,18 @@ class Telemetry:
         x_m, y_m, _ = geodetic_to_enu_m(lat, lon, self.origin.altitude_m, self.origin)
         cog_ok = bool(flags & mavlink2.AIS_FLAGS_VALID_COG) and msg.COG < 36000
         speed_ok = bool(flags & mavlink2.AIS_FLAGS_VALID_VELOCITY)
+        dims = (
+            float(msg.dimension_bow),
+            float(msg.dimension_stern),
+            float(msg.dimension_port),
+            float(msg.dimension_starboard),
+        )
         dims_ok = bool(flags & mavlink2.AIS_FLAGS_VALID_DIMENSIONS)
+        if dims_ok and not ais_dimensions_plausible(*dims):
+            self.implausible_ais += 1
+            dims_ok = False
+        bow, stern, port, starboard = dims if dims_ok else (0.0, 0.0, 0.0, 0.0)
+        heading_ok = 0 <= msg.heading < _AIS_HEADING_UNKNOWN_CDEG
         name = msg.name if isinstance(msg.name, str) else ""
         self._contacts[int(msg.MMSI)] = AisContact(
             mmsi=int(msg.MMSI),
@@ -264,11 +375,31 @@ class Telemetry:
             course_rad=math.radians(msg.COG * 0.01) if cog_ok else 0.0,
             # Unknown course or speed: report it as stationary rather than invent motion.
             speed_m_s=msg.velocity * 0.01 if (speed_ok and cog_ok) else 0.0,
-            length_m=float(msg.dimension_bow + msg.dimension_stern) if dims_ok else 0.0,
-            beam_m=float(msg.dimension_port + msg.dimension_starboard) if dims_ok else 0.0,
+            length_m=bow + stern,
+            beam_m=port + starboard,
             name=name.strip(),
             received_s=received_s,
+            to_bow_m=bow,
+            to_stern_m=stern,
+            to_port_m=port,
+            to_starboard_m=starboard,
+            heading_rad=math.radians(msg.heading * 0.01) if heading_ok else None,
+            course_known=cog_ok,
         )
+        cap = self.settings.max_ais_contacts
+        if len(self._contacts) > 2 * cap:
+            self._trim_contacts(cap, received_s)
+
+    def _trim_contacts(self, keep: int, now_s: float) -> None:
+        """Keep the ``keep`` contacts nearest the own ship (fresh ones only)."""
+        own_x, own_y = self._own_xy_m
+        max_age_s = self._ais_max_age_s
+        kept = sorted(
+            (c for c in self._contacts.values() if now_s - c.received_s <= max_age_s),
+            key=lambda c: math.hypot(c.x_m - own_x, c.y_m - own_y),
+        )[:keep]
+        self.trimmed_ais += len(self._contacts) - len(kept)
+        self._contacts = {c.mmsi: c for c in kept}
 
 
 def _check_finite(msg: Message, names: tuple[str, ...]) -> str | None:

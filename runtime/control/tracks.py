@@ -20,6 +20,13 @@ and speed over ground); without a velocity only the position row of H is used an
 infers the velocity from successive fixes. A new track starts at the observed position with
 the observed velocity, or at rest with ``initial_velocity_sigma_m_s`` when none is given.
 
+Bounded work (issue 13, item 2). ``prune(now_s, own_xy)`` expires stale tracks (older than
+``max_age_s``), drops those whose clearance from the own ship exceeds ``max_range_m`` and
+keeps the nearest ``max_tracks`` (defaults 30 s, 2 km, 32; :class:`TrackerConfig`), so the
+tracker never holds more than ``max_tracks`` after a prune, however many MMSIs arrive, and
+``tracks()`` sorts at most that many plus what arrived since. A pruned vessel that reports
+again starts a new track.
+
 AIS conventions (ITU-R M.1371): COG is nautical (0 north, clockwise); dimensions are measured
 from the position reference point (the GNSS antenna), 0 = unknown. The radius is that of the
 circle about the reported position that encloses the hull:
@@ -61,6 +68,12 @@ class TrackerConfig:
     max_age_s: a track without an update for longer than this is stale and expires.
     default_radius_m: a vessel's radius when its dimensions are unknown.
     risk_horizon_s: ``order="risk"`` ranks by the closest approach within this time.
+    max_range_m: :meth:`Tracker.prune` drops tracks whose clearance from the own ship is
+        beyond this. 2 km: at a 10 m/s closing speed (20 kn, a fast ferry against us) that is
+        200 s of warning, beyond the MPC's 10 s horizon and the COLREG planner's look-ahead.
+    max_tracks: :meth:`Tracker.prune` keeps only the nearest this many (by clearance now),
+        so that a flood of new MMSIs cannot grow the per-step work. 32: four times the
+        MPC's obstacle slots; a harbour with more vessels within 2 km keeps its nearest 32.
     """
 
     position_sigma_m: float = 3.0
@@ -70,8 +83,12 @@ class TrackerConfig:
     max_age_s: float = 30.0
     default_radius_m: float = 5.0
     risk_horizon_s: float = 300.0
+    max_range_m: float = 2000.0
+    max_tracks: int = 32
 
     def __post_init__(self) -> None:
+        if self.max_tracks < 1:
+            raise ValueError(f"max_tracks: must be >= 1, got {self.max_tracks!r}")
         for name in (
             "position_sigma_m",
             "velocity_sigma_m_s",
@@ -79,6 +96,7 @@ class TrackerConfig:
             "max_age_s",
             "default_radius_m",
             "risk_horizon_s",
+            "max_range_m",
         ):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0.0):
@@ -234,6 +252,8 @@ class Tracker:
         self._geodetic_to_enu = geodetic_to_enu
         self._filters: dict[TrackId, _Filter] = {}
         self._meta: dict[TrackId, tuple[float, str, int]] = {}  # radius_m, source, updates
+        self.last_sorted = 0  # how many tracks the last tracks() / prune() call sorted
+        self.pruned = 0  # tracks dropped by prune() for range or count (not age)
 
     def __len__(self) -> int:
         return len(self._filters)
@@ -334,6 +354,31 @@ class Tracker:
             del self._meta[i]
         return stale
 
+    def prune(self, now_s: float, own_xy: ArrayLike) -> list[TrackId]:
+        """Expire stale tracks, drop those beyond ``max_range_m`` (clearance from ``own_xy``)
+        and keep the nearest ``max_tracks``; returns every id dropped. Call once per step
+        after ingesting: the work is one pass plus a sort of what survives the range cut."""
+        gone = self.expire(now_s)
+        p_o = np.asarray(own_xy, dtype=float).reshape(2)
+        cfg = self.config
+        clearance: list[tuple[float, TrackId]] = []
+        for i, f in self._filters.items():
+            dt = now_s - f.time_s
+            x = float(f.state[0, 0] + f.state[1, 0] * dt) - float(p_o[0])
+            y = float(f.state[0, 1] + f.state[1, 1] * dt) - float(p_o[1])
+            clearance.append((math.hypot(x, y) - self._meta[i][0], i))
+        far = [i for c, i in clearance if not c <= cfg.max_range_m]  # NaN counts as far
+        near = [(c, i) for c, i in clearance if c <= cfg.max_range_m]
+        if len(near) > cfg.max_tracks:
+            near.sort(key=lambda ci: ci[0])
+            far.extend(i for _, i in near[cfg.max_tracks :])
+            self.last_sorted = len(near)
+        for i in far:
+            del self._filters[i]
+            del self._meta[i]
+        self.pruned += len(far)
+        return gone + far
+
     def tracks(
         self,
         now_s: float,
@@ -354,6 +399,7 @@ class Tracker:
             for i, f in self._filters.items()
             if now_s - f.time_s <= self.config.max_age_s
         ]
+        self.last_sorted = len(live)
         if own_xy is None or order == "id":
             return sorted(live, key=lambda t: str(t.id))
         p_o = np.asarray(own_xy, dtype=float).reshape(2)

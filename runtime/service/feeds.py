@@ -119,18 +119,25 @@ class Traffic:
         self._ingested_s: dict[int, float] = {}
 
     def vessels(self, now_s: float, own_xy: tuple[float, float], slots: int) -> list[Vessel]:
+        """The nearest ``slots`` vessels. Bounded work per step, whatever arrives (issue 13):
+        the telemetry holds at most ``2 x TelemetrySettings.max_ais_contacts`` contacts, the
+        tracker is pruned to its nearest ``TrackerConfig.max_tracks`` within ``max_range_m``
+        every step, and only reports not yet folded in are ingested."""
+        ingested: dict[int, float] = {}
         for c in self.telemetry.traffic(now_s, self.max_age_s):
-            if self._ingested_s.get(c.mmsi, -math.inf) >= c.received_s:
+            seen_s = self._ingested_s.get(c.mmsi, -math.inf)
+            ingested[c.mmsi] = max(seen_s, c.received_s)
+            if seen_s >= c.received_s:
                 continue  # the same report again: fold each one in once
-            self._ingested_s[c.mmsi] = c.received_s
             vx, vy = c.speed_m_s * math.cos(c.yaw_rad), c.speed_m_s * math.sin(c.yaw_rad)
             # The hull's circle, placed from the antenna offsets (AisContact).
             cx, cy = c.centre_xy_m
             self.tracker.ingest(
                 EnuObservation(c.mmsi, c.received_s, cx, cy, vx, vy, c.radius_m, "ais")
             )
-        for gone in self.tracker.expire(now_s):
-            self._ingested_s.pop(int(gone), None)
+        # Only contacts still held by the telemetry are remembered (bounded like them).
+        self._ingested_s = ingested
+        self.tracker.prune(now_s, own_xy)
         tracks = self.tracker.tracks(now_s, own_xy, order="distance")[:slots]
         # The MMSI goes along so the COLREG planner keeps each vessel's role by identity.
         return [Vessel(t.x_m, t.y_m, t.vx_m_s, t.vy_m_s, t.radius_m, id=t.id) for t in tracks]

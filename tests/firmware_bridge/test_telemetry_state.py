@@ -136,6 +136,7 @@ def test_ais_vessel_becomes_a_contact_in_the_local_frame():
     assert (c.x_m, c.y_m) == (pytest.approx(30.0, abs=0.02), pytest.approx(40.0, abs=0.02))
     assert c.speed_m_s == pytest.approx(1.5)
     assert c.yaw_rad == pytest.approx(math.pi, abs=1e-9) or c.yaw_rad == pytest.approx(-math.pi)
-    assert c.radius_m == pytest.approx(3.0)
+    # 6 m x 4 m, antenna amidships, heading known: the circumscribed circle (hypot / 2).
+    assert c.radius_m == pytest.approx(0.5 * math.hypot(6.0, 4.0))
     assert c.name == "FERRY"
     assert tel.traffic(20.0) == []
