@@ -54,6 +54,7 @@ Symbols (ENU metres; radians in code, degrees where a name says ``_deg``)::
 
 from __future__ import annotations
 
+import enum
 import math
 from collections.abc import Hashable, Sequence
 from dataclasses import dataclass, field, replace
@@ -181,13 +182,23 @@ class Avoidance:
         return -self.side * self.offset_m  # starboard is to the right: negative cross-track
 
 
+class ColregAction(enum.StrEnum):
+    """What the own ship does towards one vessel (the module docstring's table)."""
+
+    GIVE_WAY = "give_way"  # Rules 14-16: a substantial manoeuvre, early
+    STAND_ON = "stand_on"  # Rule 17(a)(i): keep course and speed
+    STAND_ON_ACTING = "stand_on_acting"  # Rule 17(a)(ii)/(b): the stand-on vessel acts
+    NONE = "none"  # no obligation
+    STATIONARY = "stationary"  # not a vessel under way: an obstacle slot only
+
+
 @dataclass(frozen=True)
 class Decision:
     """What the planner decided towards one vessel this step (for logs and tests)."""
 
     vessel_id: Hashable
     role: Encounter
-    action: str  # "give_way", "stand_on", "stand_on_acting", "none", "stationary"
+    action: ColregAction
     side: int  # side the reference passes it on (STARBOARD/PORT), 0 = not deflected
     assessment: Assessment | None
 
@@ -313,11 +324,11 @@ class ColregPlanner:
         for i, v in enumerate(seen):
             a = by_index.get(i)
             if a is None:
-                decisions.append(Decision(v.id, "none", "stationary", STARBOARD, None))
+                decisions.append(Decision(v.id, "none", ColregAction.STATIONARY, STARBOARD, None))
                 continue
             action, side = self._action(a, v, route_yaw, port_stand_on)
             decisions.append(Decision(v.id, a.role, action, side, a))
-            if action in ("give_way", "stand_on_acting"):
+            if action in (ColregAction.GIVE_WAY, ColregAction.STAND_ON_ACTING):
                 obligations.append(
                     _Obligation(
                         i,
@@ -348,7 +359,7 @@ class ColregPlanner:
                 self._avoidance, prog, guidance, state, n_nodes, step_s, route_speed, cfg
             )
         else:
-            standing_on = any(d.action == "stand_on" for d in decisions)
+            standing_on = any(d.action == ColregAction.STAND_ON for d in decisions)
             if self._avoidance is not None:
                 self._rejoining = True
                 # The manoeuvre's track, kept while we stand on for a vessel (below).
@@ -388,7 +399,7 @@ class ColregPlanner:
         # A stand-on vessel is not deflected around: the reference stays on the route (the
         # OCP's constraints still keep the declared separation). Every other one is, on the
         # side its decision says.
-        keep = [i for i, d in enumerate(decisions) if d.action != "stand_on"]
+        keep = [i for i, d in enumerate(decisions) if d.action != ColregAction.STAND_ON]
         if keep:
             ref = deflect_reference(
                 ref,
@@ -421,7 +432,7 @@ class ColregPlanner:
 
     def _action(
         self, a: Assessment, v: _Seen, route_yaw: float, port_stand_on: bool
-    ) -> tuple[str, int]:
+    ) -> tuple[ColregAction, int]:
         """(action, preferred side) towards one moving vessel with its held role.
 
         Sides are latched when first decided (see ``__init__``). Rule 13 names no side for
@@ -429,13 +440,13 @@ class ColregPlanner:
         ``decide``) it is starboard.
         """
         if a.role in ("crossing_give_way", "head_on"):
-            return "give_way", STARBOARD
+            return ColregAction.GIVE_WAY, STARBOARD
         if a.role == "overtaking":
             side = self._overtake_side.get(a.vessel_id)
             if side is None:
                 side = STARBOARD if port_stand_on else _side_away_from_course(a, v, route_yaw)
                 self._overtake_side[a.vessel_id] = side
-            return "give_way", side
+            return ColregAction.GIVE_WAY, side
         if a.role in STAND_ON_ROLES:
             clearance = a.cpa_m - self.own_radius_m - v.radius_m
             if a.vessel_id not in self._acting and (
@@ -451,9 +462,9 @@ class ColregPlanner:
                 side = STARBOARD if a.role == "crossing_stand_on" or port_stand_on else away
                 self._acting[a.vessel_id] = side
             if a.vessel_id in self._acting:
-                return "stand_on_acting", self._acting[a.vessel_id]
-            return "stand_on", 0
-        return "none", STARBOARD
+                return ColregAction.STAND_ON_ACTING, self._acting[a.vessel_id]
+            return ColregAction.STAND_ON, 0
+        return ColregAction.NONE, STARBOARD
 
     # --- choosing a manoeuvre --------------------------------------------------------------
 

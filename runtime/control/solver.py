@@ -17,6 +17,7 @@ A warm solve that fails is retried cold in the same step before falling back.
 
 from __future__ import annotations
 
+import enum
 import math
 import os
 import time
@@ -57,9 +58,15 @@ SHIFT_GRID_S = 1e-3
 SHIFT_CACHE_SIZE = 32  # grid values kept (a loop meets a few around its period)
 INERT_OFFSET_M = 1.0e4  # where an unused obstacle slot is parked, relative to the boat
 
-STATUS_SOLVED = "solved"
-STATUS_FALLBACK_SHIFTED = "fallback_shifted"
-STATUS_FALLBACK_NEUTRAL = "fallback_neutral"
+
+class SolverStatus(enum.StrEnum):
+    """What a step's plan is (README "Solver backends"; the log's ``status``)."""
+
+    SOLVED = "solved"  # this step's solve converged
+    FALLBACK_SHIFTED = "fallback_shifted"  # the last good plan, shifted to now
+    FALLBACK_NEUTRAL = "fallback_neutral"  # nothing usable: neutral thrust
+
+
 RC_NAMES = {0: "solved", 1: "failed", 2: "limit", -1: "no_memory"}
 
 
@@ -122,7 +129,7 @@ class Plan:
     thrust_n: np.ndarray
     trajectory: np.ndarray  # (N+1, 6) predicted states from now
     thrusts_n: np.ndarray  # (N, 2)
-    status: str
+    status: SolverStatus
     solver_code: int  # generated solver's return code of the last attempt (0 ok, 1 fail, 2 limit)
     ipopt_status: int
     iterations: int
@@ -142,7 +149,7 @@ class Plan:
 
     @property
     def ok(self) -> bool:
-        return self.status == STATUS_SOLVED
+        return self.status == SolverStatus.SOLVED
 
 
 @dataclass
@@ -555,7 +562,7 @@ class MpcSolver:
             thrust_n=U[0].copy(),
             trajectory=X.copy(),
             thrusts_n=U.copy(),
-            status=STATUS_SOLVED,
+            status=SolverStatus.SOLVED,
             solver_code=solver_code,
             ipopt_status=ipopt_status,
             iterations=iterations,
@@ -573,12 +580,12 @@ class MpcSolver:
             X, U, _ = self._split(lg.w)
             k = min(n - 1, int(lg.age_s // dt))
             thrust = np.clip(U[k], *self.profile.thrust_limits_n)
-            status = STATUS_FALLBACK_SHIFTED
+            status = SolverStatus.FALLBACK_SHIFTED
             traj, thrusts = X[k:].copy(), U[k:].copy()
         else:
             self._last_good = None
             thrust = np.zeros(2)
-            status = STATUS_FALLBACK_NEUTRAL
+            status = SolverStatus.FALLBACK_NEUTRAL
             traj, thrusts = np.zeros((0, 6)), np.zeros((0, 2))
         return Plan(
             thrust_n=thrust.copy(),

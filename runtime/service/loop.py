@@ -89,7 +89,7 @@ from seadrone.firmware_bridge.vessel.frames import (
 from seadrone.firmware_bridge.vessel.settings import write_json_atomic
 from seadrone.runtime.control.controller import Controller
 from seadrone.runtime.control.route import Route, StartState, Waypoint, within_goal
-from seadrone.runtime.control.solver import STATUS_FALLBACK_NEUTRAL, STATUS_SOLVED, MpcSolver, Plan
+from seadrone.runtime.control.solver import MpcSolver, Plan, SolverStatus
 from seadrone.runtime.control.state_filter import Plausibility
 from seadrone.runtime.service.config import RuntimeConfig
 from seadrone.runtime.service.feeds import CurrentFeed, MissionFeed, Traffic
@@ -188,7 +188,7 @@ class ControlLoop:
         self._k = 0
         self._last_engaged_s = -math.inf
         self._neutral: NeutralReason | None = None
-        self._solver_status = STATUS_SOLVED
+        self._solver_status = SolverStatus.SOLVED
         self._link_up: bool | None = None
         self._vehicle_alive: bool | None = None
         self._at_goal = False
@@ -383,7 +383,7 @@ class ControlLoop:
             solve_ms=round(plan.solve_ms, 3),
             vessels=len(vessels),
         )
-        if plan.status == STATUS_FALLBACK_NEUTRAL:
+        if plan.status == SolverStatus.FALLBACK_NEUTRAL:
             pwm = self._send_neutral(NeutralReason.SOLVER_FAILURE, plan.reason, record)
         else:
             pwm = self.commander.send_thrust(

@@ -9,13 +9,7 @@ import numpy as np
 import pytest
 
 from seadrone.runtime.control.guidance import GuidanceConfig, RouteGuidance
-from seadrone.runtime.control.solver import (
-    STATUS_FALLBACK_NEUTRAL,
-    STATUS_FALLBACK_SHIFTED,
-    STATUS_SOLVED,
-    MpcSolver,
-    SolverLoadError,
-)
+from seadrone.runtime.control.solver import MpcSolver, SolverLoadError, SolverStatus
 
 
 @pytest.fixture(scope="module")
@@ -32,7 +26,7 @@ def test_a_forced_failure_falls_back_to_the_shifted_plan_then_to_neutral(solver,
     g = RouteGuidance.from_goal((0.0, 0.0), [(40.0, 0.0, None)], None, GuidanceConfig())
     state = np.array([0.0, 0.0, 0.0, 1.0, 0.0, 0.0])
     good = solver.solve(state, g.reference(state, solver.steps, solver.step_s))
-    assert good.status == STATUS_SOLVED
+    assert good.status == SolverStatus.SOLVED
     # A zero mass makes the model divide by zero: Ipopt really fails on it.
     broken = MpcSolver(
         solver.manifest, replace(wamv, mass_kg=0.0), solver.lib, solver.ffi, solver.weights
@@ -42,13 +36,13 @@ def test_a_forced_failure_falls_back_to_the_shifted_plan_then_to_neutral(solver,
     broken._last_good = solver._last_good
     ref = g.reference(state, solver.steps, solver.step_s)
     first = broken.solve(state, ref, elapsed_s=0.5)
-    assert first.status == STATUS_FALLBACK_SHIFTED
+    assert first.status == SolverStatus.FALLBACK_SHIFTED
     assert first.attempts == 2  # warm, then cold, in the same step
     assert "failed" in first.reason
     np.testing.assert_allclose(first.thrust_n, good.thrusts_n[1])  # the plan, 0.5 s on
     horizon_s = solver.steps * solver.step_s
     statuses = [broken.solve(state, ref, elapsed_s=1.0).status for _ in range(int(horizon_s) + 1)]
-    assert statuses[-1] == STATUS_FALLBACK_NEUTRAL
+    assert statuses[-1] == SolverStatus.FALLBACK_NEUTRAL
     last = broken.solve(state, ref, elapsed_s=1.0)
     assert last.thrust_port_n == 0.0 and last.thrust_starboard_n == 0.0
 
@@ -66,7 +60,7 @@ def test_non_finite_input_gives_neutral_thrust_never_nan(solver, bad):
     else:
         prev[1] = np.nan
     plan = solver.solve(state, ref, previous_thrust=prev)
-    assert plan.status == STATUS_FALLBACK_NEUTRAL
+    assert plan.status == SolverStatus.FALLBACK_NEUTRAL
     assert "invalid input" in plan.reason
     assert np.all(np.isfinite(plan.thrust_n)) and np.all(plan.thrust_n == 0.0)
 
