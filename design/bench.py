@@ -130,7 +130,7 @@ def closed_loop_comparison(files: list[Path]) -> list[dict[str, Any]]:
                 ),
                 "min_separation_diff_to_ipopt_m": (
                     None
-                    if r["min_separation_m"] is None
+                    if r["min_separation_m"] is None or ref["min_separation_m"] is None
                     else round(abs(r["min_separation_m"] - ref["min_separation_m"]), 3)
                 ),
                 "ipopt_fallbacks": r["ipopt_fallbacks"],

@@ -17,6 +17,7 @@ from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
     from seadrone.firmware_bridge.vessel.frames import GeodeticOrigin
+    from seadrone.runtime.evaluation.results import ResultJson
     from seadrone.runtime.evaluation.scenario import Scenario
 
 from seadrone.exit_codes import ExitCode
@@ -37,7 +38,7 @@ def _load(path: str, vessel: str | None) -> Scenario:
     return with_vessel(sc, vessel) if vessel else sc
 
 
-def _summary(r: dict[str, Any]) -> str:
+def _summary(r: ResultJson) -> str:
     sep = "-" if r["min_separation_m"] is None else f"{r['min_separation_m']:.2f}"
     head = "-" if r["heading_error_deg"] is None else f"{r['heading_error_deg']:.2f}"
     ttg = "-" if r["time_to_goal_s"] is None else f"{r['time_to_goal_s']:.1f}"
@@ -226,7 +227,7 @@ HIL_HEADER = (
 )
 
 
-def _hil_summary(r: dict[str, Any]) -> str:
+def _hil_summary(r: ResultJson) -> str:
     lat = r.get("latency_ms") or {"median": math.nan, "p99": math.nan, "max": math.nan}
     misses = r.get("deadline_misses")
     return (

@@ -441,7 +441,8 @@ def simulate_baseline(scenario: Scenario, config: BaselineConfig | None = None) 
     extra: dict[str, Any] = {"solver_failures": 0}
     extra.update(path_following_metrics(scenario, history, cfg.guidance()))
     extra["time_s"] = round(t_goal if t_goal is not None else steps * period, 2)
-    return result_json(scenario, history, "baseline", reached, t_goal, extra)
+    # The baseline's own metrics (``extra``) ride on the result JSON: a plain dict.
+    return dict(result_json(scenario, history, "baseline", reached, t_goal, extra))
 
 
 def scenario_guidance_config(scenario: Scenario) -> GuidanceConfig:

@@ -66,7 +66,7 @@ from seadrone.runtime.control.route import (
     DEFAULT_POSITION_TOLERANCE_M,
     within_goal,
 )
-from seadrone.runtime.evaluation.results import History, result_json, write_csv_atomic
+from seadrone.runtime.evaluation.results import History, ResultJson, result_json, write_csv_atomic
 from seadrone.runtime.evaluation.scenario import Scenario
 from seadrone.runtime.evaluation.simulate import traffic_free_times
 
@@ -420,7 +420,7 @@ class HilOptions:
 class HilRun:
     scenario: Scenario
     history: History
-    result: dict[str, Any]
+    result: ResultJson
     summary: dict[str, Any]
     runtime_exit_code: int | None
     runtime_log: list[str] = field(default_factory=list)

@@ -11,7 +11,7 @@ import math
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any
+from typing import Any, TypedDict, cast
 
 import numpy as np
 
@@ -68,6 +68,63 @@ class History:
         self.ipopt_fallbacks.append(bool(ipopt_fallback))
 
 
+class FinalPose(TypedDict):
+    x: float
+    y: float
+    yaw_deg: float  # ENU, [0, 360)
+
+
+class SolveTimes(TypedDict):
+    median: float
+    p99: float
+    max: float
+
+
+class ObstacleResult(TypedDict):
+    index: int
+    min_separation_m: float  # hull to hull
+    cpa_time_s: float
+    encounter: str  # head_on, crossing_give_way, crossing_stand_on, overtaking, overtaken, none
+    own_side: str  # the own ship's side on which the obstacle passed: port or starboard
+    colreg: dict[str, Any]  # the rule checks (docs/colreg.md)
+
+
+class ResultJson(TypedDict, total=False):
+    """The result JSON of ``simulate`` and ``hil`` (README "Result JSON"); ``total=False``
+    because each mode adds its own keys (``solver``, ``baud``, ``latency_ms``, ...)."""
+
+    scenario: str
+    mode: str
+    reached: bool
+    time_to_goal_s: float | None
+    final: FinalPose
+    position_error_m: float
+    heading_error_deg: float | None
+    min_separation_m: float | None
+    collisions: int
+    obstacles: list[ObstacleResult]
+    path_length_m: float
+    max_cross_track_m: float
+    solve_ms: SolveTimes
+    solver_failures: int
+    ipopt_fallbacks: int
+    steps: int
+    profile: str
+    colreg_violations: int
+    time_lost_s: float | None
+    # simulate
+    solver: str
+    current_estimate_enu_m_s: list[float]
+    current_estimate_error_m_s: float
+    # hil (from the runtime's summary)
+    baud: int
+    latency_ms: SolveTimes | None
+    deadline_misses: int | None
+    deadline_s: float | None
+    overruns: int | None
+    runtime_exit_code: int | None
+
+
 def result_json(
     scenario: Scenario,
     history: History,
@@ -76,7 +133,7 @@ def result_json(
     time_to_goal_s: float | None,
     extra: dict[str, Any] | None = None,
     traffic_free: TrafficFreeTimes | None = None,
-) -> dict[str, Any]:
+) -> ResultJson:
     """The result JSON of one run. ``traffic_free`` holds the traffic-free reference times of
     ``time_lost_s``; pass one object to every run of a batch that shares routes (without it,
     this run's traffic-free twin is simulated for this call alone)."""
@@ -185,9 +242,7 @@ def result_json(
     }
     out["colreg_violations"] = sum(o["colreg"]["violations"] for o in obstacles_out)
     out["time_lost_s"] = _time_lost_s(scenario, mode, reached, time_to_goal_s, extra, traffic_free)
-    if extra:
-        out.update(extra)
-    return out
+    return cast(ResultJson, {**out, **(extra or {})})
 
 
 # --- COLREG checks on a recorded run -------------------------------------------------------
@@ -398,7 +453,7 @@ def _route_risk(
 
 
 #: Runs a scenario with a solver backend and returns its result JSON (``simulate``'s).
-TwinRunner = Callable[[Scenario, str], dict[str, Any]]
+TwinRunner = Callable[[Scenario, str], ResultJson]
 
 
 class TrafficFreeTimes:
@@ -425,7 +480,7 @@ class TrafficFreeTimes:
             self.store(scenario, backend, self.run_twin(traffic_free_twin(scenario), backend))
         return self._times[key]
 
-    def store(self, scenario: Scenario, backend: str, twin_result: dict[str, Any]) -> None:
+    def store(self, scenario: Scenario, backend: str, twin_result: ResultJson) -> None:
         """Record the result JSON of ``scenario``'s traffic-free twin (run by the caller)."""
         if len(self._times) >= self.max_entries:
             self._times.pop(next(iter(self._times)))

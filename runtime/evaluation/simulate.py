@@ -30,7 +30,7 @@ from seadrone.runtime.control.controller import (
 from seadrone.runtime.control.estimator import CurrentEstimator, NavMeasurement
 from seadrone.runtime.control.route import within_goal
 from seadrone.runtime.control.solver import MpcSolver
-from seadrone.runtime.evaluation.results import History, TrafficFreeTimes, result_json
+from seadrone.runtime.evaluation.results import History, ResultJson, TrafficFreeTimes, result_json
 from seadrone.runtime.evaluation.scenario import Scenario
 
 
@@ -38,7 +38,7 @@ from seadrone.runtime.evaluation.scenario import Scenario
 class SimulationRun:
     scenario: Scenario
     history: History
-    result: dict[str, Any]
+    result: ResultJson
 
 
 def vessels_at(scenario: Scenario, t_s: float) -> list[Vessel]:
@@ -134,7 +134,7 @@ def simulate(
     return SimulationRun(scenario, history, result)
 
 
-def _twin_result(scenario: Scenario, backend: str) -> dict[str, Any]:
+def _twin_result(scenario: Scenario, backend: str) -> ResultJson:
     return simulate(scenario, backend=backend).result
 
 
