@@ -1,0 +1,72 @@
+"""Whole scenarios flown by the real runtime against the stub in lockstep
+(runtime/evaluation/lockstep.py, ``"mode": "lockstep"``): every COLREG scenario of
+scenarios/colreg/ and the thesis scenarios, with issue 4's criteria, on simulated time.
+
+Moved here from the real-time pty runs (test_hil_colreg.py ran four of the COLREG suite by
+default, test_hil_scenarios.py three thesis files), which stay in ``make hil``. A lockstep
+run is deterministic (same scenario and seed, same result at any machine load): a test
+below proves it. Solve time costs no simulated time, so deadline figures are not measured
+here (the real-time runs measure them).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from seadrone.runtime.evaluation.hil import HilOptions
+from seadrone.runtime.evaluation.lockstep import run_lockstep
+from seadrone.runtime.evaluation.scenario import load_scenario
+
+pytestmark = pytest.mark.hil
+
+ROOT = Path(__file__).resolve().parents[2] / "scenarios"
+COLREG = sorted((ROOT / "colreg").glob("*.toml"))
+THESIS = ["no_obstacle_1", "no_obstacle_2", "stationary_obstacle_180kg"]
+
+
+@pytest.mark.parametrize("path", COLREG, ids=lambda p: p.stem)
+def test_colreg_scenario_in_lockstep_is_safe_reached_and_by_the_rules(path):
+    sc = load_scenario(path)
+    run = run_lockstep(sc, HilOptions(solver_backend="rti", seed=0))
+    r = run.result
+    figures = {
+        k: r.get(k)
+        for k in ("reached", "position_error_m", "min_separation_m", "collisions")
+        + ("colreg_violations", "time_to_goal_s")
+    }
+    assert r["mode"] == "lockstep" and r["solver"] == "rti"
+    assert r["reached"], figures
+    assert r["position_error_m"] <= 0.5, figures
+    assert r["collisions"] == 0, figures
+    assert r["min_separation_m"] >= sc.min_separation_m, figures
+    assert len(r["obstacles"]) == len(sc.obstacles)
+    for o in r["obstacles"]:
+        assert o["min_separation_m"] >= sc.min_separation_m, o
+        assert o["colreg"]["applies"], o  # every vessel of the suite is a rule encounter
+        assert o["colreg"]["violations"] == 0, o
+    assert r["colreg_violations"] == 0, figures
+
+
+@pytest.mark.parametrize("stem", THESIS)
+def test_thesis_scenario_in_lockstep_reaches_goal_without_collision(stem):
+    run = run_lockstep(load_scenario(ROOT / "thesis" / f"{stem}.toml"), HilOptions(seed=0))
+    r = run.result
+    assert r["mode"] == "lockstep" and r["profile"] == "wamv"
+    assert r["reached"], r
+    assert r["collisions"] == 0
+    assert r["position_error_m"] <= 0.5
+    assert r["solver_failures"] == 0
+    lat = r["latency_ms"]  # simulated: the fix's arrival to the override's write
+    assert 0.0 <= lat["median"] <= lat["p99"] <= lat["max"] <= 100.0
+
+
+def test_lockstep_run_is_deterministic():
+    sc = load_scenario(ROOT / "thesis" / "no_obstacle_2.toml")
+    a = run_lockstep(sc, HilOptions(seed=3))
+    b = run_lockstep(sc, HilOptions(seed=3))
+    assert a.history.t_s == b.history.t_s
+    assert [list(s) for s in a.history.states] == [list(s) for s in b.history.states]
+    keep = ("reached", "time_to_goal_s", "final", "position_error_m", "steps", "path_length_m")
+    assert {k: a.result[k] for k in keep} == {k: b.result[k] for k in keep}
