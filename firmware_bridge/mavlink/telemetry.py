@@ -1,24 +1,8 @@
 """MAVLink telemetry (NED, geodetic) -> the controller's local ENU state.
 
-This is the one place where frames are converted (DESIGN.md: "convert at the bridge").
-
-=========================  ==================  ======  ==========================================
-symbol                     code name           unit    meaning
-=========================  ==================  ======  ==========================================
-x, y                       ``x_m, y_m``        m       ENU position about the origin (east, north)
-psi                        ``yaw_rad``         rad     ENU yaw: 0 = east, counter-clockwise
-psi_ned                    ``yaw_ned_rad``     rad     MAVLink ATTITUDE.yaw: 0 = north, clockwise
-u, v                       ``u_m_s, v_m_s``    m/s     body surge (forward), sway (to port, FLU)
-r                          ``r_rad_s``         rad/s   yaw rate, counter-clockwise (= -yawspeed)
-v_N, v_E                   ``velocity_ned``    m/s     ground velocity north, east (GPI vx, vy)
-=========================  ==================  ======  ==========================================
-
-Equations::
-
-    psi = wrap(pi/2 - psi_ned)             (the map is its own inverse)
-    [v_E, v_N] = R(psi) [u, v] + V_c       R(psi) = [[cos, -sin], [sin, cos]]
-    [u, v] = R(psi)^T ([v_E, v_N] - V_c)
-    r = -yawspeed                          (FRD z is down, FLU z is up)
+Frames are converted here, at the bridge (DESIGN.md), with the functions and symbols of
+:mod:`seadrone.firmware_bridge.vessel.frames`: ATTITUDE.yaw (NED) -> ENU yaw, yawspeed -> r,
+GLOBAL_POSITION_INT's NED ground velocity -> body surge/sway rotated by yaw.
 
 GPS gives the velocity over ground. With no current estimate (``V_c = 0``, the default) the
 ``u, v`` here are over ground too; give :class:`TelemetrySettings` a current to get them
