@@ -35,6 +35,7 @@ from seadrone.runtime.control.solver_types import (
     SolverLoadError,
     WarmStart,
     cdef_from_header,
+    verify_library,
 )
 
 RTI_MAX_DEFECT = 0.5  # largest dynamics defect (m, rad, m/s) of a usable linearisation point
@@ -86,6 +87,7 @@ class FastSolver:
     def load(cls, manifest: Manifest, library: Path) -> FastSolver:
         if not library.exists():
             raise SolverLoadError(f"{library}: fast solver library not found (run `make build`)")
+        verify_library(library)
         ffi = cffi.FFI()
         ffi.cdef(cdef_from_header(manifest.path.with_name("seadrone_sqp.h").read_text()))
         try:

@@ -40,6 +40,7 @@ from seadrone.runtime.control.solver_types import (
     SolverLoadError,
     WarmStart,
     cdef_from_header,
+    verify_library,
 )
 
 LIBRARY_ENV = "SEADRONE_SOLVER_LIB"
@@ -187,6 +188,7 @@ class MpcSolver:
         lib_path = Path(library or os.environ.get(LIBRARY_ENV) or DEFAULT_LIBRARY)
         if not lib_path.exists():
             raise SolverLoadError(f"{lib_path}: solver library not found (run `make build`)")
+        verify_library(lib_path)  # a damaged file: exit 3, not SIGBUS inside dlopen
         header = Path(man.path).with_name("seadrone_mpc.h")
         ffi = cffi.FFI()
         ffi.cdef(cdef_from_header(header.read_text()))
