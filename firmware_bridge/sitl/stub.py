@@ -49,6 +49,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import dataclasses
 import logging
 import math
 import signal
@@ -61,7 +62,7 @@ from types import FrameType
 
 import numpy as np
 
-from seadrone.firmware_bridge.mavlink.ardupilot import RoverMode
+from seadrone.firmware_bridge.mavlink.ardupilot import RoverMode, gcs_sysid_param, this_sysid_param
 from seadrone.firmware_bridge.mavlink.codec import Codec, Message, load_signing_key, mavlink2
 from seadrone.firmware_bridge.mavlink.mission import MISSION_TYPE_MISSION, MissionItem
 from seadrone.firmware_bridge.mavlink.transport import (
@@ -71,8 +72,17 @@ from seadrone.firmware_bridge.mavlink.transport import (
     TransportLost,
     UdpTransport,
 )
+from seadrone.firmware_bridge.sitl.params import (
+    ParamSpec,
+    coerce,
+    load_parm,
+    read_storage,
+    rover_parameters,
+    write_storage,
+)
 from seadrone.firmware_bridge.sitl.pty import PtyPair, open_pty_pair
 from seadrone.firmware_bridge.sitl.traffic import Maneuver, TrafficMotion
+from seadrone.firmware_bridge.sitl.vehicle import RoverVehicle, VehicleControl
 from seadrone.firmware_bridge.vessel.frames import (
     GeodeticOrigin,
     course_rad_to_yaw_rad,
@@ -87,37 +97,11 @@ from seadrone.firmware_bridge.vessel.profile import VesselProfile, load_profile
 log = logging.getLogger(__name__)
 
 
-@dataclass(frozen=True)
-class ParamSpec:
-    """A parameter's default, wire type and allowed range."""
+_F32 = mavlink2.MAV_PARAM_TYPE_REAL32
 
-    default: float
-    param_type: int
-    minimum: float
-    maximum: float
-
-
-_I8, _I16, _F32 = (
-    mavlink2.MAV_PARAM_TYPE_INT8,
-    mavlink2.MAV_PARAM_TYPE_INT16,
-    mavlink2.MAV_PARAM_TYPE_REAL32,
-)
-
-#: The stub's parameters (ArduPilot names and meanings). RC_OVERRIDE_TIME: seconds, 0 = no
-#: overrides, -1 = never expire. SYSID_THISMAV takes effect at the next start, as in ArduPilot.
-DEFAULT_PARAMETERS: Mapping[str, ParamSpec] = {
-    "SYSID_THISMAV": ParamSpec(1, _I16, 1, 255),
-    "SYSID_MYGCS": ParamSpec(255, _I16, 1, 255),
-    "RC_OVERRIDE_TIME": ParamSpec(3.0, _F32, -1.0, 120.0),
-    "FS_GCS_ENABLE": ParamSpec(0, _I8, 0, 2),
-    "FS_GCS_TIMEOUT": ParamSpec(5.0, _F32, 2.0, 120.0),
-    "PILOT_STEER_TYPE": ParamSpec(1, _I8, 0, 3),
-    "FRAME_CLASS": ParamSpec(2, _I8, 0, 3),
-    "SERVO1_FUNCTION": ParamSpec(73, _I16, -1, 200),
-    "SERVO3_FUNCTION": ParamSpec(74, _I16, -1, 200),
-    "RC1_DZ": ParamSpec(30, _I16, 0, 200),
-    "RC3_DZ": ParamSpec(30, _I16, 0, 200),
-}
+#: Rover's parameters at their defaults (a boat, FRAME_CLASS 2; firmware 4.5/4.6 names):
+#: :func:`~.params.rover_parameters`. ``ParamSpec`` stays importable from here.
+DEFAULT_PARAMETERS: Mapping[str, ParamSpec] = rover_parameters("4.6")
 
 _MSG = mavlink2
 #: Message intervals before anyone asks (Hz). 0 = off.
@@ -250,13 +234,34 @@ class StubSettings:
         default_factory=lambda: dict(DEFAULT_STUB_RATES_HZ)
     )
     params: Mapping[str, float] = field(default_factory=dict)
+    #: Parameter names of this firmware line: "4.5", "4.6" (SYSID_*) or "4.7" (MAV_*SYSID).
+    firmware: str = "4.6"
+    #: A ``.parm`` file applied over Rover's defaults (like SITL's ``--defaults``), before
+    #: ``params``.
+    params_file: str | None = None
+    #: Where parameters set over MAVLink and the mission are kept across a restart (JSON;
+    #: Rover's EEPROM). None: forgotten at exit.
+    storage_file: str | None = None
+    #: An RC receiver's PWM per channel (1-based), read every loop; None: no receiver (an
+    #: expired override then stays, as on a Rover that has never seen one).
+    rc_receiver: Mapping[int, int] | None = None
+    #: The outputs the port and starboard ESCs are wired to (SERVO_OUTPUT_RAW numbering).
+    thruster_outputs: tuple[int, int] = (1, 3)
 
     def __post_init__(self) -> None:
         if not 0.001 <= self.physics_step_s <= 0.1:
             raise ValueError(f"physics_step_s must be in [0.001, 0.1], got {self.physics_step_s}")
-        unknown = sorted(set(self.params) - set(DEFAULT_PARAMETERS))
+        known = rover_parameters(self.firmware)  # raises for an unknown firmware
+        unknown = sorted(set(self.params) - set(known))
         if unknown:
-            raise ValueError(f"unknown stub parameter {unknown[0]!r}")
+            raise ValueError(f"unknown stub parameter {unknown[0]!r} (firmware {self.firmware})")
+        if (
+            not all(1 <= o <= 16 for o in self.thruster_outputs)
+            or len(set(self.thruster_outputs)) != 2
+        ):
+            raise ValueError(
+                f"thruster_outputs must be two outputs 1-16, got {self.thruster_outputs}"
+            )
 
 
 @dataclass
@@ -356,10 +361,25 @@ class FanoutTransport:
         return ok
 
 
-@dataclass
-class _Override:
-    pwm_us: int = 0  # 0: no override on this channel
-    set_s: float = -math.inf
+class _Control(VehicleControl):
+    """What Rover's failsafe may do to the stub (called with the stub's lock held)."""
+
+    def __init__(self, stub: SitlStub) -> None:
+        self.stub = stub
+
+    @property
+    def mode(self) -> RoverMode:
+        return self.stub._mode
+
+    @property
+    def armed(self) -> bool:
+        return self.stub._armed
+
+    def set_mode(self, mode: RoverMode) -> bool:
+        return self.stub._set_mode(int(mode)) == int(_MSG.MAV_RESULT_ACCEPTED)
+
+    def disarm(self) -> None:
+        self.stub._armed = False
 
 
 class SitlStub:
@@ -377,12 +397,24 @@ class SitlStub:
         self.transport = transport
         self.settings = settings or StubSettings()
         s = self.settings
-        self._params: dict[str, float] = {
-            n: float(p.default) for n, p in DEFAULT_PARAMETERS.items()
+        self._specs = rover_parameters(s.firmware)
+        self._params: dict[str, float] = {n: float(p.default) for n, p in self._specs.items()}
+        self._sysid_name = this_sysid_param(s.firmware)
+        self._gcs_sysid_name = gcs_sysid_param(s.firmware)
+        self._params[self._sysid_name] = float(s.system_id)
+        defaults: dict[str, float] = {}
+        if s.params_file is not None:
+            defaults.update(load_parm(s.params_file))
+        defaults.update({k: float(v) for k, v in s.params.items()})
+        for name, value in defaults.items():
+            if name in self._specs:  # a .parm for another vehicle may name more: ignored
+                self._params[name] = coerce(value, self._specs[name])
+        stored = read_storage(s.storage_file) if s.storage_file else {}
+        self._stored_params: dict[str, float] = {
+            k: float(v) for k, v in stored.get("params", {}).items() if k in self._specs
         }
-        self._params["SYSID_THISMAV"] = float(s.system_id)
-        self._params.update({k: float(v) for k, v in s.params.items()})
-        self.system_id = int(self._params["SYSID_THISMAV"])
+        self._params.update(self._stored_params)
+        self.system_id = int(self._params[self._sysid_name])
         self.codec = Codec(
             self.system_id,
             s.component_id,
@@ -406,22 +438,23 @@ class SitlStub:
         self._held = False
         self._armed = False
         self._mode = s.initial_mode
-        self._overrides = [_Override() for _ in range(18)]
-        self._override_was_active = False
-        self._command = np.zeros(2)  # normalised [port, starboard]
+        self.vehicle = RoverVehicle(self._params)
+        self._control = _Control(self)
+        self._failsafe_events_seen = 0
+        self._outputs: dict[int, int] = {}
         self._servo_us = np.full(2, world.profile.pwm.neutral_us, dtype=int)
         self._intervals_s: dict[int, float] = {}
         self._next_due_s: dict[int, float] = {}
         for msg_id, rate_hz in s.message_rates_hz.items():
             self._set_interval(msg_id, 1.0 / rate_hz if rate_hz > 0.0 else 0.0)
-        self._gcs_heartbeat_s: float | None = None
-        self._gcs_failsafe = False
         self._next_open_wall_s = 0.0
         self._next_tick_wall_s: float | None = None
-        self._mission: list[MissionItem] = []
+        self._mission: list[MissionItem] = [MissionItem(**d) for d in stored.get("mission", [])]
         self._mission_version = 0
         self._upload: _MissionUpload | None = None
         self._mission_reports: list[MissionReport] = []
+        # The outputs at power-up (disarmed: trim on the motors, steering centred).
+        self._set_outputs(self.vehicle.update(0.0, 0.0, self._control, s.rc_receiver))
 
     # --- read-only views ---------------------------------------------------------------
 
@@ -466,9 +499,23 @@ class SitlStub:
 
     @property
     def servo_pwm_us(self) -> tuple[int, int]:
-        """SERVO1 (port) and SERVO3 (starboard) outputs in microseconds."""
+        """The outputs the port and starboard ESCs are wired to (SERVO1 and SERVO3 unless
+        ``thruster_outputs`` says otherwise), in microseconds (0: no pulses)."""
         with self._lock:
             return int(self._servo_us[0]), int(self._servo_us[1])
+
+    @property
+    def servo_outputs(self) -> dict[int, int]:
+        """Every output's PWM (1-based), as SERVO_OUTPUT_RAW reports it."""
+        with self._lock:
+            return dict(self._outputs)
+
+    @property
+    def failsafe_events(self) -> list[tuple[float, str]]:
+        """Rover's failsafe texts ("Radio Failsafe", "GCS Failsafe Cleared", ...) with the
+        stub time they happened."""
+        with self._lock:
+            return list(self.vehicle.failsafe.events)
 
     @property
     def running(self) -> bool:
@@ -630,67 +677,34 @@ class SitlStub:
 
     def _step(self) -> None:
         dt = self.settings.physics_step_s
-        self._apply_failsafes()
-        command = np.zeros(2)
-        if self._armed and self._mode == RoverMode.MANUAL:
-            for i, (channel, dz_name) in enumerate(((1, "RC1_DZ"), (3, "RC3_DZ"))):
-                pwm = self._active_override(channel)
-                if pwm is not None:
-                    command[i] = self._rc_to_command(pwm, self._params[dz_name])
-        self._command = command
+        self._time_s += dt
+        outputs = self.vehicle.update(self._time_s, dt, self._control, self.settings.rc_receiver)
+        self._set_outputs(outputs)
+        self.counters.override_timeouts = self.vehicle.override_expiries
+        events = self.vehicle.failsafe.events
+        for _, text in events[self._failsafe_events_seen :]:
+            log.warning("stub: %s", text)
+            if text == "GCS Failsafe":
+                self.counters.gcs_failsafes += 1
+        self._failsafe_events_seen = len(events)
         profile = self.world.profile
-        self._servo_us = np.array([profile.pwm.pwm_us(c) for c in command], dtype=int)
-        thrust = np.array([profile.curve.thrust_n(c) for c in command])
+        # An ESC without pulses (0 us) stops its motor; otherwise the profile's PWM -> thrust.
+        thrust = np.array(
+            [
+                profile.curve.thrust_n(profile.pwm.command(u)) if u > 0 else 0.0
+                for u in self._servo_us
+            ]
+        )
         if not self._held:
             self.plant.step(thrust, dt)
             self._world_time_s += dt
-        self._time_s += dt
         self._publish_due()
         self._mission_upload_watch()
 
-    def _rc_to_command(self, pwm_us: int, dead_zone_us: float) -> float:
-        """RC PWM -> normalised command with ArduPilot's dead zone about trim (neutral)."""
-        pwm = self.world.profile.pwm
-        offset = pwm_us - pwm.neutral_us
-        if abs(offset) <= dead_zone_us:
-            return 0.0
-        span_us = abs((pwm.max_us if offset > 0 else pwm.min_us) - pwm.neutral_us)
-        fraction = (abs(offset) - dead_zone_us) / max(1.0, span_us - dead_zone_us)
-        return math.copysign(min(1.0, fraction), offset)
-
-    def _active_override(self, channel: int) -> int | None:
-        o = self._overrides[channel - 1]
-        timeout_s = self._params["RC_OVERRIDE_TIME"]
-        if o.pwm_us == 0 or timeout_s == 0.0:
-            return None
-        if timeout_s > 0.0 and self._time_s - o.set_s > timeout_s:
-            return None
-        return o.pwm_us
-
-    def _apply_failsafes(self) -> None:
-        active = any(self._active_override(ch) is not None for ch in (1, 3))
-        timed_out = (
-            self._override_was_active
-            and not active
-            and any(self._overrides[ch - 1].pwm_us != 0 for ch in (1, 3))
-        )
-        self._override_was_active = active
-        fs_enabled = self._params["FS_GCS_ENABLE"] != 0
-        if timed_out:
-            self.counters.override_timeouts += 1
-            if fs_enabled and self._armed and self._mode == RoverMode.MANUAL:
-                log.warning("stub: RC override expired -> HOLD")
-                self._mode = RoverMode.HOLD
-        if self._gcs_heartbeat_s is not None:
-            silent = self._time_s - self._gcs_heartbeat_s > self._params["FS_GCS_TIMEOUT"]
-            if silent and not self._gcs_failsafe:
-                self._gcs_failsafe = True
-                self.counters.gcs_failsafes += 1
-                if fs_enabled and self._armed and self._mode != RoverMode.HOLD:
-                    log.warning("stub: GCS heartbeat lost -> HOLD")
-                    self._mode = RoverMode.HOLD
-            elif not silent:
-                self._gcs_failsafe = False
+    def _set_outputs(self, outputs: dict[int, int]) -> None:
+        self._outputs = outputs
+        port, starboard = self.settings.thruster_outputs
+        self._servo_us = np.array([outputs.get(port, 0), outputs.get(starboard, 0)], dtype=int)
 
     def _set_interval(self, msg_id: int, interval_s: float) -> None:
         if interval_s <= 0.0:
@@ -739,9 +753,16 @@ class SitlStub:
             base |= _MSG.MAV_MODE_FLAG_AUTO_ENABLED | _MSG.MAV_MODE_FLAG_GUIDED_ENABLED
         if self._armed:
             base |= _MSG.MAV_MODE_FLAG_SAFETY_ARMED
-        status = _MSG.MAV_STATE_ACTIVE if self._armed else _MSG.MAV_STATE_STANDBY
+        # GCS_Rover::vehicle_system_status
+        if self.vehicle.failsafe.triggered:
+            status = _MSG.MAV_STATE_CRITICAL
+        elif self._mode == RoverMode.HOLD or not self._armed:
+            status = _MSG.MAV_STATE_STANDBY
+        else:
+            status = _MSG.MAV_STATE_ACTIVE
+        boat = int(self._params["FRAME_CLASS"]) == 2  # GCS_Rover::frame_type
         return _MSG.MAVLink_heartbeat_message(
-            _MSG.MAV_TYPE_SURFACE_BOAT,
+            _MSG.MAV_TYPE_SURFACE_BOAT if boat else _MSG.MAV_TYPE_GROUND_ROVER,
             _MSG.MAV_AUTOPILOT_ARDUPILOTMEGA,
             base,
             int(self._mode),
@@ -812,8 +833,7 @@ class SitlStub:
         )
 
     def _servo_output(self) -> Message:
-        servos = [0] * 16
-        servos[0], servos[2] = int(self._servo_us[0]), int(self._servo_us[1])
+        servos = [int(self._outputs.get(n, 0)) for n in range(1, 17)]
         return _MSG.MAVLink_servo_output_raw_message(
             int(self._time_s * 1e6) & 0xFFFFFFFF, 0, *servos
         )
@@ -904,9 +924,9 @@ class SitlStub:
             handler(msg)
 
     def _on_heartbeat(self, msg: Message) -> None:
-        # ArduPilot counts any heartbeat from SYSID_MYGCS as "the GCS is there".
-        if msg.get_srcSystem() == int(self._params["SYSID_MYGCS"]):
-            self._gcs_heartbeat_s = self._time_s
+        # GCS_MAVLINK::handle_heartbeat: a heartbeat from the GCS id is GCS contact.
+        if msg.get_srcSystem() == int(self._params[self._gcs_sysid_name]):
+            self.vehicle.gcs_seen(self._time_s)
 
     def _on_command_long(self, msg: Message) -> None:
         if not self._for_us(msg.target_system):
@@ -1017,7 +1037,7 @@ class SitlStub:
         return _MSG.MAVLink_param_value_message(
             name.encode("ascii"),
             self._params[name],
-            DEFAULT_PARAMETERS[name].param_type,
+            self._specs[name].param_type,
             len(names),
             names.index(name),
         )
@@ -1041,17 +1061,31 @@ class SitlStub:
         name = msg.param_id
         if not self._for_us(msg.target_system) or name not in self._params:
             return  # ArduPilot does not answer for unknown parameters
-        spec = DEFAULT_PARAMETERS[name]
         value = float(msg.param_value)
-        if math.isfinite(value):
-            value = min(spec.maximum, max(spec.minimum, value))
-            if spec.param_type != _F32:
-                value = float(round(value))
-            self._params[name] = value
+        if not math.isfinite(value):
+            return  # GCS_MAVLINK::handle_param_set ignores NaN / Inf
+        value = coerce(value, self._specs[name])
+        self._params[name] = value
+        self._stored_params[name] = value
+        self._save_storage()
         self._send(self._param_value(name))
 
+    def _save_storage(self) -> None:
+        if self.settings.storage_file is None:
+            return
+        write_storage(
+            self.settings.storage_file,
+            {
+                "params": self._stored_params,
+                "mission": [dataclasses.asdict(m) for m in self._mission],
+            },
+        )
+
     def _on_rc_override(self, msg: Message) -> None:
-        if msg.get_srcSystem() != int(self._params["SYSID_MYGCS"]):
+        """GCS_MAVLINK::handle_rc_channels_override: only from the GCS id; channels 1-8:
+        65535 ignore, 0 release; 9-16: 0 and 65535 ignore, 65534 release; 17-18 unused. An
+        accepted override is GCS contact."""
+        if msg.get_srcSystem() != int(self._params[self._gcs_sysid_name]):
             self.counters.overrides_wrong_sysid += 1
             return
         if msg.target_system != self.system_id:
@@ -1059,24 +1093,19 @@ class SitlStub:
             return
         if self._params["RC_OVERRIDE_TIME"] == 0.0:
             self.counters.overrides_disabled += 1
-            return
         self.counters.overrides_accepted += 1
-        for i in range(18):
+        for i in range(16):
             value = int(getattr(msg, f"chan{i + 1}_raw"))
-            o = self._overrides[i]
             if i < 8:
                 if value == 65535:
-                    continue
-                if value == 0:
-                    o.pwm_us, o.set_s = 0, -math.inf
                     continue
             else:
                 if value in (0, 65535):
                     continue
                 if value == 65534:
-                    o.pwm_us, o.set_s = 0, -math.inf
-                    continue
-            o.pwm_us, o.set_s = value, self._time_s
+                    value = 0
+            self.vehicle.set_override(i, value, self._time_s)
+        self.vehicle.gcs_seen(self._time_s)
 
     def _on_request_data_stream(self, msg: Message) -> None:
         if not self._for_us(msg.target_system):
@@ -1122,6 +1151,7 @@ class SitlStub:
             self._upload = None
             self._mission = []
             self._mission_version += 1
+            self._save_storage()
             self._mission_ack(requester, int(_MSG.MAV_MISSION_ACCEPTED), msg.mission_type)
             return
         self._upload = _MissionUpload(int(msg.count), requester)  # a new count restarts
@@ -1142,6 +1172,7 @@ class SitlStub:
             return
         self._mission = up.items
         self._mission_version += 1
+        self._save_storage()
         self._upload = None
         log.info("stub: mission of %d items stored (v%d)", up.count, self._mission_version)
         self._mission_ack(up.requester, int(_MSG.MAV_MISSION_ACCEPTED), MISSION_TYPE_MISSION)
@@ -1178,6 +1209,7 @@ class SitlStub:
             self._mission = []
             self._upload = None
             self._mission_version += 1
+            self._save_storage()
         self._mission_ack(requester, int(_MSG.MAV_MISSION_ACCEPTED), msg.mission_type)
 
     def _on_mission_progress(self, msg: Message) -> None:

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from seadrone.firmware_bridge.mavlink.actuators import ThrustCommander
-from seadrone.firmware_bridge.mavlink.ardupilot import RECOMMENDED_ARDUPILOT_PARAMS
+from seadrone.firmware_bridge.mavlink.ardupilot import RECOMMENDED_ARDUPILOT_PARAMS, RoverMode
 from seadrone.firmware_bridge.mavlink.codec import read_tlog
 from seadrone.firmware_bridge.mavlink.telemetry import (
     DEFAULT_MESSAGE_RATES_HZ,
@@ -45,6 +45,10 @@ def test_thrust_moves_the_boat_and_telemetry_reports_it_in_enu(stubs, tmp_path):
     link.arm()
     assert wait_until(lambda: link.vehicle().armed)
     commander = ThrustCommander(link, world.profile)
+    # A receiver-less Rover goes to HOLD by its radio failsafe until overrides flow: neutral
+    # overrides first, then MANUAL (what `seadrone run --sim-arm` does).
+    drive(link, commander, 0.0, 0.0, 0.3)
+    link.set_mode(RoverMode.MANUAL)
 
     # Straight ahead: facing north (ENU yaw 90 deg), the boat moves to +y with positive surge.
     drive(link, commander, 60.0, 60.0, 2.0)

@@ -24,7 +24,11 @@ MAVPROXY = Path(sys.executable).with_name("mavproxy.py")
     reason="MAVProxy is not installed (pip install -e .[dev])",
 )
 def test_mavproxy_arms_the_stub_and_switches_its_mode(stubs, tmp_path):
-    stub, port = stubs.udp(settings=StubSettings(initial_mode=RoverMode.HOLD))
+    # No RC receiver and no overrides from MAVProxy: without FS_THR_ENABLE 0 Rover's radio
+    # failsafe would take MANUAL straight back to HOLD (see test_rover_failsafe.py).
+    stub, port = stubs.udp(
+        settings=StubSettings(initial_mode=RoverMode.HOLD, params={"FS_THR_ENABLE": 0})
+    )
     exe = str(MAVPROXY) if MAVPROXY.exists() else str(shutil.which("mavproxy.py"))
     # Commands go in on stdin once MAVProxy has seen the vehicle: its --cmd runs before the
     # first heartbeat, when it cannot yet map "MANUAL" to a Rover mode number.

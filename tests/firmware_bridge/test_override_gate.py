@@ -1,9 +1,17 @@
-"""The stub's RC-override rules (ArduPilot's): system-id gate, ignore/release values,
-expiry after RC_OVERRIDE_TIME -> neutral thrust and, with FS_GCS_ENABLE, HOLD."""
+"""The stub's RC-override rules (ArduPilot's GCS_MAVLINK::handle_rc_channels_override and
+RC_Channel): system-id gate, ignore/release values, RC_OVERRIDE_TIME, over UDP with a real
+mavutil ground station. The stub has the boat's thrust path (RECOMMENDED_ARDUPILOT_PARAMS)
+and, unless a test says otherwise, FS_THR_ENABLE 0 so that the radio failsafe does not mask
+the override rules; the failsafes are in test_rover_failsafe.py. Tests where no override is
+ever taken keep FS_THR_ENABLE 1: with no RC input at all Rover's radio_in is 0, which two
+paddles read as full reverse unless the radio failsafe (0 < FS_THR_VALUE) zeroes it."""
 
 from __future__ import annotations
 
-from seadrone.firmware_bridge.mavlink.ardupilot import RoverMode
+import time
+from typing import Any
+
+from seadrone.firmware_bridge.mavlink.ardupilot import RECOMMENDED_ARDUPILOT_PARAMS, RoverMode
 from seadrone.firmware_bridge.mavlink.codec import mavlink2 as m
 from seadrone.firmware_bridge.sitl.stub import StubSettings
 
@@ -19,8 +27,12 @@ def channels(ch1: int = IGNORE, ch3: int = IGNORE) -> list[int]:
     return ch
 
 
-def armed_stub(stubs, gcs, source_system: int = 255, **params: float):
-    settings = StubSettings(params={"RC1_DZ": 0, "RC3_DZ": 0, **params})
+def armed_stub(stubs, gcs, source_system: int = 255, **params: Any):
+    receiver = params.pop("receiver", None)
+    settings = StubSettings(
+        params={**RECOMMENDED_ARDUPILOT_PARAMS, "FS_THR_ENABLE": 0, "FS_GCS_ENABLE": 0, **params},
+        rc_receiver=receiver,
+    )
     stub, port = stubs.udp(quiet_world(), settings)
     conn = gcs(port, source_system=source_system)
     conn.mav.command_long_send(1, 1, m.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
@@ -43,7 +55,7 @@ def test_override_from_the_gcs_sysid_drives_port_on_1_and_starboard_on_3(stubs, 
 
 
 def test_override_from_a_wrong_sysid_is_refused(stubs, gcs):
-    stub, conn = armed_stub(stubs, gcs, source_system=42)
+    stub, conn = armed_stub(stubs, gcs, source_system=42, FS_THR_ENABLE=1)
     for _ in range(5):
         conn.mav.rc_channels_override_send(1, 1, *channels(1900, 1900))
     assert wait_until(lambda: stub.counters.overrides_wrong_sysid >= 5)
@@ -52,47 +64,53 @@ def test_override_from_a_wrong_sysid_is_refused(stubs, gcs):
 
 
 def test_override_for_another_vehicle_is_refused(stubs, gcs):
-    stub, conn = armed_stub(stubs, gcs)
+    stub, conn = armed_stub(stubs, gcs, FS_THR_ENABLE=1)
     conn.mav.rc_channels_override_send(7, 1, *channels(1900, 1900))
     assert wait_until(lambda: stub.counters.overrides_wrong_target == 1)
     assert stub.servo_pwm_us == (NEUTRAL, NEUTRAL)
 
 
-def test_65535_keeps_a_channel_and_0_releases_it(stubs, gcs):
-    stub, conn = armed_stub(stubs, gcs)
+def test_65535_keeps_a_channel_and_0_releases_it_to_the_receiver(stubs, gcs):
+    stub, conn = armed_stub(stubs, gcs, receiver={1: 1500, 3: 1500})
     conn.mav.rc_channels_override_send(1, 1, *channels(1800, 1700))
     assert wait_until(lambda: stub.servo_pwm_us == (1800, 1700))
     conn.mav.rc_channels_override_send(1, 1, *channels(IGNORE, 1200))
     assert wait_until(lambda: stub.servo_pwm_us == (1800, 1200))
     conn.mav.rc_channels_override_send(1, 1, *channels(0, IGNORE))
     assert wait_until(lambda: stub.servo_pwm_us == (NEUTRAL, 1200))
-    assert stub.counters.override_timeouts == 0  # a release is not a failsafe
 
 
-def test_override_expiry_gives_neutral_and_hold_with_fs_gcs_enabled(stubs, gcs):
-    stub, conn = armed_stub(stubs, gcs, RC_OVERRIDE_TIME=0.5, FS_GCS_ENABLE=1)
+def test_a_release_without_a_receiver_keeps_the_last_pwm(stubs, gcs):
+    """RC_Channel::update: no override and no receiver ever seen -> radio_in unchanged."""
+    stub, conn = armed_stub(stubs, gcs)
+    conn.mav.rc_channels_override_send(1, 1, *channels(1800, 1700))
+    assert wait_until(lambda: stub.servo_pwm_us == (1800, 1700))
+    conn.mav.rc_channels_override_send(1, 1, *channels(0, 0))
+    assert wait_until(lambda: stub.counters.overrides_accepted == 2)
+    time.sleep(0.3)
+    assert stub.servo_pwm_us == (1800, 1700)
+
+
+def test_override_expiry_returns_to_the_receiver_and_keeps_the_mode(stubs, gcs):
+    stub, conn = armed_stub(stubs, gcs, RC_OVERRIDE_TIME=0.5, receiver={1: 1500, 3: 1500})
     conn.mav.rc_channels_override_send(1, 1, *channels(1800, 1800))
     assert wait_until(lambda: stub.servo_pwm_us == (1800, 1800))
-    assert wait_until(lambda: stub.mode == RoverMode.HOLD)
-    assert stub.servo_pwm_us == (NEUTRAL, NEUTRAL)
-    assert stub.counters.override_timeouts == 1
-    # In HOLD a fresh override does not move the boat.
-    conn.mav.rc_channels_override_send(1, 1, *channels(1800, 1800))
-    assert wait_until(lambda: stub.counters.overrides_accepted == 2)
-    assert stub.servo_pwm_us == (NEUTRAL, NEUTRAL)
+    assert wait_until(lambda: stub.counters.override_timeouts == 2)  # RC1 and RC3
+    assert wait_until(lambda: stub.servo_pwm_us == (NEUTRAL, NEUTRAL))
+    assert stub.mode == RoverMode.MANUAL
 
 
-def test_override_expiry_without_fs_gcs_gives_neutral_and_keeps_the_mode(stubs, gcs):
+def test_override_expiry_without_a_receiver_keeps_the_pwm(stubs, gcs):
     stub, conn = armed_stub(stubs, gcs, RC_OVERRIDE_TIME=0.5)
     conn.mav.rc_channels_override_send(1, 1, *channels(1800, 1800))
     assert wait_until(lambda: stub.servo_pwm_us == (1800, 1800))
-    assert wait_until(lambda: stub.counters.override_timeouts == 1)
-    assert stub.servo_pwm_us == (NEUTRAL, NEUTRAL)
+    assert wait_until(lambda: stub.counters.override_timeouts == 2)
+    assert stub.servo_pwm_us == (1800, 1800)
     assert stub.mode == RoverMode.MANUAL
 
 
 def test_rc_override_time_zero_disables_overrides(stubs, gcs):
-    stub, conn = armed_stub(stubs, gcs, RC_OVERRIDE_TIME=0)
+    stub, conn = armed_stub(stubs, gcs, RC_OVERRIDE_TIME=0, FS_THR_ENABLE=1)
     conn.mav.rc_channels_override_send(1, 1, *channels(1800, 1800))
     assert wait_until(lambda: stub.counters.overrides_disabled == 1)
     assert stub.servo_pwm_us == (NEUTRAL, NEUTRAL)
@@ -126,6 +144,7 @@ def test_thrusters_only_move_when_armed_and_in_manual(stubs, gcs):
 
 def test_gcs_heartbeat_loss_switches_to_hold_with_fs_gcs_enabled(stubs, gcs):
     stub, conn = armed_stub(stubs, gcs, FS_GCS_ENABLE=1, FS_GCS_TIMEOUT=2.0, RC_OVERRIDE_TIME=-1)
-    # The test GCS stopped sending heartbeats after connecting.
+    # The test GCS stopped sending heartbeats after connecting: FS_GCS_TIMEOUT, then
+    # FS_TIMEOUT later the action (Hold).
     assert wait_until(lambda: stub.mode == RoverMode.HOLD)
     assert stub.counters.gcs_failsafes == 1

@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 
 from seadrone.firmware_bridge.mavlink.actuators import ThrustCommander
-from seadrone.firmware_bridge.mavlink.ardupilot import RoverMode
+from seadrone.firmware_bridge.mavlink.ardupilot import RECOMMENDED_ARDUPILOT_PARAMS, RoverMode
 from seadrone.firmware_bridge.mavlink.codec import SigningKeyError, load_signing_key
 from seadrone.firmware_bridge.mavlink.codec import mavlink2 as m
 from seadrone.firmware_bridge.mavlink.link import CommandTimeout
@@ -25,7 +25,9 @@ def key_file(tmp_path):
 
 def signed_stub(stubs):
     return stubs.udp(
-        quiet_world(), StubSettings(signing_key=KEY, params={"RC1_DZ": 0, "RC3_DZ": 0})
+        quiet_world(),
+        # The boat's thrust path; no radio failsafe (these tests are about signing).
+        StubSettings(signing_key=KEY, params={**RECOMMENDED_ARDUPILOT_PARAMS, "FS_THR_ENABLE": 0}),
     )
 
 

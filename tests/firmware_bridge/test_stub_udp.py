@@ -100,10 +100,14 @@ def test_parameters_list_read_and_set(stubs, gcs):
     expected = {
         "RC_OVERRIDE_TIME": 3.0,
         "SYSID_MYGCS": 255.0,
-        "PILOT_STEER_TYPE": 1.0,
+        # Rover's defaults (Rover/Parameters.cpp, Rover::load_parameters), a boat.
+        "PILOT_STEER_TYPE": 0.0,
         "FRAME_CLASS": 2.0,
-        "SERVO1_FUNCTION": 73.0,
-        "SERVO3_FUNCTION": 74.0,
+        "SERVO1_FUNCTION": 26.0,
+        "SERVO3_FUNCTION": 70.0,
+        "MOT_SLEWRATE": 100.0,
+        "RC1_DZ": 30.0,
+        "FS_THR_ENABLE": 1.0,
         "SYSID_THISMAV": 1.0,
     }
     assert expected.items() <= {k: v.param_value for k, v in seen.items()}.items()
