@@ -7,7 +7,7 @@ PY := $(VENV)/bin/python
 SEADRONE := $(VENV)/bin/seadrone
 LIB := generated/build/libseadrone_mpc.so
 FASTLIB := generated/build/libseadrone_sqp.so
-APT_PACKAGES := coinor-libipopt-dev pkg-config gcc make python3-venv python3-dev socat
+APT_PACKAGES := coinor-libipopt-dev pkg-config gcc make python3-venv python3-dev socat shellcheck
 SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 
 .PHONY: setup apt codegen build test demo bench lint hil clean
@@ -87,11 +87,13 @@ pi-instructions: setup
 	$(SUDO) env PI_CHECK_COUNT="ipopt rti" deploy/pi-check.sh bookworm
 
 # ---- hardware-in-the-loop: `seadrone run` drives the SITL stub over a pty at 115200 baud --
-# Then the whole COLREG suite (scenarios/colreg/, rti backend, 0.1 s deadline), four runs at a
-# time in real time (~8 min); each run's result JSON and logs under out/hil/colreg/<scenario>/.
+# Then the full real-time HIL set (SEADRONE_HIL_FULL=1): the whole COLREG suite (rti backend,
+# 0.1 s deadline, four runs at a time), the thesis files, missions, faults and current, each
+# the child process `seadrone run` over a pty (~20 min); COLREG results and logs under
+# out/hil/colreg/<scenario>/. `make test` runs these closed loops in lockstep instead
+# (tests/hil/test_lockstep_*.py: simulated time, deterministic) plus a few real-time runs.
 hil: setup build
 	$(SEADRONE) hil scenarios/thesis/no_obstacle_1.toml --vessel wamv --baud 115200 \
 	  --json out/hil/no_obstacle_1.wamv.json --plot out/hil/no_obstacle_1.wamv.png \
 	  --log-dir out/hil/no_obstacle_1.wamv
-	SEADRONE_HIL_FULL=1 SEADRONE_HIL_OUT=out/hil/colreg $(VENV)/bin/pytest -q \
-	  tests/hil/test_hil_colreg.py
+	SEADRONE_HIL_FULL=1 SEADRONE_HIL_OUT=out/hil/colreg $(VENV)/bin/pytest -q tests/hil

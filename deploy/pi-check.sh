@@ -140,7 +140,8 @@ qemu=$(command -v qemu-aarch64-static) || die "qemu-aarch64-static not found"
 work=$(mktemp -d /tmp/seadrone-pi-check.XXXXXX)
 mkdir -p "$outdir" "$work/src" "$work/wheel"
 t0=$(now)
-payload_hash=$("$here/deploy/payload.sh" "$work/payload.tar.gz")
+# The full payload: the tests and the instruction counts below also run the workstation's code.
+payload_hash=$(PAYLOAD_SCOPE=full "$here/deploy/payload.sh" "$work/payload.tar.gz")
 tar -xzf "$work/payload.tar.gz" -C "$work/src"
 say "payload $payload_hash; building the wheel on the host"
 "$py" -m pip wheel -q --disable-pip-version-check --no-deps -w "$work/wheel" "$work/src" >"$work/wheel.log" 2>&1 ||

@@ -26,6 +26,12 @@ from seadrone.runtime.control.solver_types import BACKENDS
 
 #: Where `doctor` looks by default: where `make deploy` installs the config.
 DOCTOR_CONFIG = "/etc/seadrone/seadrone.toml"
+#: What the boat's install (deploy/payload.sh) leaves out.
+WORKSTATION_PACKAGES = (
+    "seadrone.design",
+    "seadrone.runtime.evaluation",
+    "seadrone.firmware_bridge.sitl",
+)
 ORIGIN_TEXT = f"{SIMULATION_ORIGIN.latitude_deg},{SIMULATION_ORIGIN.longitude_deg}"
 REPO = Path(__file__).resolve().parent.parent
 THESIS_SCENARIOS = REPO / "scenarios" / "thesis"
@@ -357,6 +363,51 @@ def cmd_montecarlo(args: argparse.Namespace) -> int:
     return ExitCode.FAILED if s["collisions"] else ExitCode.OK
 
 
+def _add_imazu(sub: Any) -> None:
+    p = sub.add_parser("imazu", help="the 22 Imazu encounters scaled to this boat, closed loop")
+    p.add_argument("--cases", help="comma-separated case numbers 1-22 (default: all)")
+    p.add_argument("--json", metavar="OUT", help="write the summary and every case's result")
+    p.add_argument(
+        "--jobs",
+        type=int,
+        default=min(2, os.cpu_count() or 1),
+        help="worker processes (default: min(2, cores))",
+    )
+    p.add_argument("--solver", choices=BACKENDS, default="sqp", help="MPC backend (default sqp)")
+    p.set_defaults(func=cmd_imazu)
+
+
+def cmd_imazu(args: argparse.Namespace) -> int:
+    """0: every case reached without collision or violation; 1: otherwise; 2: bad arguments."""
+    from seadrone.firmware_bridge.vessel.settings import write_json_atomic
+    from seadrone.runtime.evaluation.imazu import HEADER, IMAZU_CASES, format_row, run_imazu
+
+    try:
+        cases = [int(c) for c in args.cases.split(",")] if args.cases else None
+    except ValueError:
+        cases = [0]
+    if (cases and any(c not in IMAZU_CASES for c in cases)) or args.jobs < 1:
+        print("imazu: --cases must be numbers 1-22, --jobs >= 1", file=sys.stderr)
+        return ExitCode.BAD_INPUT
+    rows, s = run_imazu(cases, backend=args.solver, jobs=args.jobs)
+    print(HEADER)
+    for r in rows:
+        print(format_row(r))
+    print(
+        f"reached {s['reached']}/{s['cases']}  time lost median/max {s['time_lost_s']['median']}/"
+        f"{s['time_lost_s']['max']} s ({s['time_lost_pct']['median']}/{s['time_lost_pct']['max']}"
+        f" % of {s['nominal_s']} s)  collisions {s['collisions']}  min separation "
+        f"{s['min_separation_m']} m  violations {s['colreg_violations']} (evaluator "
+        f"{s['eval_violations']}, min score {s['eval_min_score']})  max sway {s['max_sway_m_s']}"
+        f" m/s  at limit {s['max_thrust_at_limit_fraction']}  reversals/manoeuvre "
+        f"{s['max_yaw_rate_reversals_per_manoeuvre']}"
+    )
+    if args.json:
+        write_json_atomic(args.json, {"solver": args.solver, "summary": s, "cases": rows})
+    bad = s["collisions"] or s["reached"] < s["cases"] or s["colreg_violations"]
+    return ExitCode.FAILED if bad else ExitCode.OK
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="seadrone", description=__doc__.splitlines()[0])
     sub = ap.add_subparsers(dest="command", required=True)
@@ -470,6 +521,7 @@ def build_parser() -> argparse.ArgumentParser:
     h.set_defaults(func=cmd_hil)
     _add_doctor(sub)
     _add_montecarlo(sub)
+    _add_imazu(sub)
     return ap
 
 
@@ -483,6 +535,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"seadrone: {e}", file=sys.stderr)
         return ExitCode.BAD_INPUT
     except ModuleNotFoundError as e:
+        if (e.name or "").startswith(WORKSTATION_PACKAGES):
+            print(
+                f"seadrone {args.command}: a workstation command; this install has only the "
+                f"boat's packages ({e.name} is not here)",
+                file=sys.stderr,
+            )
+            return ExitCode.MISSING_EXTRA
         if e.name in ("casadi", "matplotlib"):
             extra = "design" if e.name == "casadi" else "plot"
             print(

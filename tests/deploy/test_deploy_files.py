@@ -10,6 +10,7 @@ import shutil
 import subprocess
 import sys
 import tarfile
+import zipfile
 from pathlib import Path
 
 import pytest
@@ -162,3 +163,46 @@ def test_reference_solve_prints_the_solution(tmp_path):
     assert out["ok"] and out["status"] == "solved"
     assert out["n_w"] == len(out["w"]) > 0
     assert out["w"][:6] == [2.0, 1.0, 0.4, 1.2, 0.05, 0.02]  # the initial state is fixed
+
+
+WORKSTATION_ONLY = ("design/", "runtime/evaluation/", "firmware_bridge/sitl/", "deploy/tick_probe")
+
+
+def test_the_boat_payload_leaves_out_the_workstation_and_its_wheel_lists_none_of_it(tmp_path):
+    """What `make deploy` ships has no design stage, evaluation tools or SITL stub, and the
+    wheel the Pi builds from it (setup.py lists the packages that are there) installs without
+    them; pi-check's full payload still carries them."""
+    boat, full = tmp_path / "boat.tar.gz", tmp_path / "full.tar.gz"
+    subprocess.run([str(DEPLOY / "payload.sh"), str(boat)], check=True, capture_output=True)
+    subprocess.run(
+        [str(DEPLOY / "payload.sh"), str(full)],
+        check=True,
+        capture_output=True,
+        env={**os.environ, "PAYLOAD_SCOPE": "full"},
+    )
+    with tarfile.open(boat) as t:
+        names = t.getnames()
+        t.extractall(tmp_path / "src", filter="data")
+    with tarfile.open(full) as t:
+        full_names = t.getnames()
+    assert not [n for n in names if n.startswith(WORKSTATION_ONLY)]
+    assert [n for n in full_names if n.startswith("runtime/evaluation/")]
+    wheel_dir = tmp_path / "wheel"
+    subprocess.run(
+        [sys.executable, "-m", "pip", "wheel", "-q", "--no-deps", "-w", str(wheel_dir)]
+        + [str(tmp_path / "src")],
+        check=True,
+        capture_output=True,
+        timeout=300,
+    )
+    (wheel,) = wheel_dir.glob("seadrone_mpc-*.whl")
+    with zipfile.ZipFile(wheel) as z:
+        packaged = {n.rsplit("/", 1)[0] for n in z.namelist() if n.startswith("seadrone/")}
+    assert "seadrone/runtime/service" in packaged and "seadrone/runtime/control" in packaged
+    assert not [
+        p
+        for p in packaged
+        if p.startswith(
+            ("seadrone/design", "seadrone/runtime/evaluation", "seadrone/firmware_bridge/sitl")
+        )
+    ]

@@ -42,7 +42,9 @@ def test_runtime_killed_mid_run_stub_override_timeout_brings_thrust_to_neutral(r
     print(f"killed -> neutral servos after {neutral_after_s:.3f} s of stub time")
     assert neutral_after_s <= override_time_s + 0.1, neutral_after_s
     assert r.stub.counters.override_timeouts >= 1
-    assert r.stub.mode == RoverMode.HOLD  # FS_GCS_ENABLE=1: the expiry is a failsafe too
+    # Rover: the radio failsafe (no RC input for 0.5 s) zeroed the input; FS_TIMEOUT later
+    # its FS_ACTION is HOLD.
+    assert wait_until(lambda: r.stub.mode == RoverMode.HOLD, timeout_s=5.0)
 
 
 def test_telemetry_stops_runtime_commands_neutral_within_half_a_second_and_recovers(rig):
