@@ -21,6 +21,10 @@ stub's Python), and the truth that the result JSON is computed from is the stub'
 read directly, not through a log. The stub is driven tick by tick from the harness thread
 (``run_for``), so every truth sample is taken between physics steps.
 
+The same closed loop on simulated time, in one process and deterministic, is
+``lockstep.py`` (``run_lockstep``): what `make test` runs; this module's real-time runs keep
+what only a real process and a real clock show (latency, deadlines, signals, a paced line).
+
 A pty moves bytes as fast as the kernel copies them, whatever the baud. To make 57600 and
 115200 mean something, :class:`SerialLineEmulation` paces the stub's end of the line like a
 UART (8N1, 10 bits a byte) in both directions: what the stub sends trickles out at the baud
@@ -72,7 +76,6 @@ from seadrone.runtime.evaluation.simulate import traffic_free_times
 
 #: Where the HIL boat floats (the stub's default: Trondheim harbour).
 DEFAULT_ORIGIN = GeodeticOrigin(63.4389, 10.3995)
-HIL_BAUD_RATES = (57600, 115200)
 BITS_PER_BYTE = 10  # 8N1: start bit, 8 data bits, stop bit
 RECORD_PERIOD_S = 0.1
 #: The runtime is the real-time process of the pair; on the Pi its unit gives it priority

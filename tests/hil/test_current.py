@@ -17,7 +17,8 @@ import pytest
 from seadrone.runtime.evaluation.hil import HilOptions, run_hil
 from seadrone.runtime.evaluation.scenario import load_scenario
 
-pytestmark = pytest.mark.hil
+#: In lockstep in `make test` (test_lockstep_current.py); real time with ``make hil``.
+pytestmark = [pytest.mark.hil, pytest.mark.hil_full]
 
 CURRENT_M_S = 0.3
 LEG_END_Y_M = 150.0

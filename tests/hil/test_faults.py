@@ -2,6 +2,10 @@
 
 Each test starts the runtime towards a far goal, waits until it drives the boat, then breaks
 something and checks what reaches the thrusters (the stub's end of the line and its servos).
+
+`make test` runs the faults that need a real process (SIGKILL, SIGTERM's handler); the
+telemetry pause and the line cut run in lockstep there (test_lockstep_faults.py) and in real
+time here with ``make hil`` (``hil_full``).
 """
 
 from __future__ import annotations
@@ -47,6 +51,7 @@ def test_runtime_killed_mid_run_stub_override_timeout_brings_thrust_to_neutral(r
     assert wait_until(lambda: r.stub.mode == RoverMode.HOLD, timeout_s=5.0)
 
 
+@pytest.mark.hil_full
 def test_telemetry_stops_runtime_commands_neutral_within_half_a_second_and_recovers(rig):
     r = rig()
     r.wait_driving()
@@ -77,6 +82,7 @@ def test_telemetry_stops_runtime_commands_neutral_within_half_a_second_and_recov
     assert r.events("resumed")[-1]["after"] == "stale_telemetry"
 
 
+@pytest.mark.hil_full
 def test_serial_link_cut_and_restored_runtime_reconnects_without_restarting(rig):
     r = rig()
     r.wait_driving()

@@ -42,12 +42,9 @@ FILES = sorted(COLREG.glob("*.toml"))
 #: One of each kind of obligation: give way (crossing), stand on while the other vessel gives
 #: way (its scripted turn reaches the runtime over AIS), stand on and then act alone, and three
 #: vessels at once (overtaking, head-on and crossing).
-DEFAULT_STEMS = (
-    "crossing_give_way",
-    "crossing_stand_on",
-    "crossing_stand_on_no_give_way",
-    "multi_three",
-)
+#: Every scenario of the suite runs in lockstep in `make test` (test_lockstep_scenarios.py,
+#: deterministic); the real-time runs here are all ``hil_full`` (``make hil``).
+DEFAULT_STEMS: tuple[str, ...] = ()
 #: The issue's setting: the real-time iteration backend keeps the 0.1 s control period.
 SOLVER = "rti"
 DEADLINE_S = 0.1

@@ -22,11 +22,14 @@ DEADLINE_S = 0.25
 #: Each run is real time (30-50 s of boat time) plus start-up; this bounds a stuck one.
 RUN_TIMEOUT_S = 240.0
 
+#: `make test` keeps one real-time run (the baud-paced 57600 line, its tlog read back); all
+#: three run in lockstep in test_lockstep_scenarios.py, and in real time with ``make hil``.
 CASES = [
-    ("no_obstacle_1", 115200),
-    ("no_obstacle_2", 57600),
-    ("stationary_obstacle_180kg", 115200),
+    pytest.param("no_obstacle_1", 115200, marks=pytest.mark.hil_full),
+    pytest.param("no_obstacle_2", 57600),
+    pytest.param("stationary_obstacle_180kg", 115200, marks=pytest.mark.hil_full),
 ]
+IDS = ["no_obstacle_1-115200", "no_obstacle_2-57600", "stationary_obstacle_180kg-115200"]
 
 
 @pytest.fixture(scope="module")
@@ -62,7 +65,7 @@ def hil_run(tmp_path_factory):
     return run
 
 
-@pytest.mark.parametrize(("stem", "baud"), CASES, ids=[f"{s}-{b}" for s, b in CASES])
+@pytest.mark.parametrize(("stem", "baud"), CASES, ids=IDS)
 def test_hil_reaches_goal_without_collision_or_deadline_miss(hil_run, stem, baud):
     r, _, code = hil_run(stem, baud)
     assert r["mode"] == "hil" and r["baud"] == baud and r["profile"] == "wamv"

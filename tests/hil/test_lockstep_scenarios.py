@@ -15,9 +15,9 @@ from pathlib import Path
 
 import pytest
 
-from seadrone.runtime.evaluation.hil import HilOptions
+from seadrone.runtime.evaluation.hil import HilOptions, HilRun
 from seadrone.runtime.evaluation.lockstep import run_lockstep
-from seadrone.runtime.evaluation.scenario import load_scenario
+from seadrone.runtime.evaluation.scenario import load_scenario, with_vessel
 
 pytestmark = pytest.mark.hil
 
@@ -49,10 +49,20 @@ def test_colreg_scenario_in_lockstep_is_safe_reached_and_by_the_rules(path):
     assert r["colreg_violations"] == 0, figures
 
 
+_THESIS_RUNS: dict[str, HilRun] = {}
+
+
+def _thesis_run(stem: str) -> HilRun:
+    """The thesis file on the wamv profile (as ``hil --vessel wamv``), seed 0; each run once."""
+    if stem not in _THESIS_RUNS:
+        sc = with_vessel(load_scenario(ROOT / "thesis" / f"{stem}.toml"), "wamv")
+        _THESIS_RUNS[stem] = run_lockstep(sc, HilOptions(seed=0, vessel_spec="wamv"))
+    return _THESIS_RUNS[stem]
+
+
 @pytest.mark.parametrize("stem", THESIS)
 def test_thesis_scenario_in_lockstep_reaches_goal_without_collision(stem):
-    run = run_lockstep(load_scenario(ROOT / "thesis" / f"{stem}.toml"), HilOptions(seed=0))
-    r = run.result
+    r = _thesis_run(stem).result
     assert r["mode"] == "lockstep" and r["profile"] == "wamv"
     assert r["reached"], r
     assert r["collisions"] == 0
@@ -63,9 +73,10 @@ def test_thesis_scenario_in_lockstep_reaches_goal_without_collision(stem):
 
 
 def test_lockstep_run_is_deterministic():
-    sc = load_scenario(ROOT / "thesis" / "no_obstacle_2.toml")
-    a = run_lockstep(sc, HilOptions(seed=3))
-    b = run_lockstep(sc, HilOptions(seed=3))
+    """The same scenario and seed again: the same truth, step for step, whatever the load."""
+    a = _thesis_run("no_obstacle_2")
+    sc = with_vessel(load_scenario(ROOT / "thesis" / "no_obstacle_2.toml"), "wamv")
+    b = run_lockstep(sc, HilOptions(seed=0, vessel_spec="wamv"))
     assert a.history.t_s == b.history.t_s
     assert [list(s) for s in a.history.states] == [list(s) for s in b.history.states]
     keep = ("reached", "time_to_goal_s", "final", "position_error_m", "steps", "path_length_m")

@@ -238,6 +238,8 @@ def mission_rig(tmp_path: Path, mavutil_v2: Any) -> Iterator[MissionRig]:
         pair.close()
 
 
+#: Both run in lockstep in `make test` (test_lockstep_mission.py); real time with make hil.
+@pytest.mark.hil_full
 def test_uploaded_mission_is_downloaded_flown_and_every_item_reported(mission_rig):
     """Issue 5 in HIL: the survey is flown to the end, every item is reported reached, and the
     track keeps the simulate bounds + 0.2 m (scored like the path scenarios)."""
@@ -279,6 +281,7 @@ def test_uploaded_mission_is_downloaded_flown_and_every_item_reported(mission_ri
     assert steps[-1]["remaining_m"] <= 3.0, steps[-1]
 
 
+@pytest.mark.hil_full
 def test_changed_mission_is_picked_up_and_flown_from_where_the_boat_is(mission_rig):
     r = mission_rig
     r.upload(MISSION_A)
