@@ -8,6 +8,7 @@ environment.
 
 from __future__ import annotations
 
+import hashlib
 import struct
 import time
 from collections.abc import Callable, Iterator
@@ -58,6 +59,39 @@ class _Sink:
         self.last = bytes(data)
 
 
+class _VerifyFirstMAVLink(MAVLink):  # type: ignore[misc]
+    """pymavlink's MAVLink with the signature checked before any stream state moves.
+
+    pymavlink's ``check_signature`` records a frame's timestamp for its stream (link id,
+    system, component) before it compares the signature, so one forged frame with a
+    far-future timestamp makes every later genuine frame of that stream "old": a lockout.
+    ArduPilot's C library (``mavlink_signature_check`` in ``mavlink_helpers.h``) computes
+    the signature first; so does this. Timestamp rules are pymavlink's (and the spec's):
+    a known stream must move forward, a new one may be at most a minute behind ours.
+    """
+
+    def check_signature(self, msgbuf: bytearray, srcSystem: int, srcComponent: int) -> bool:
+        signing = self.signing
+        assert signing.secret_key is not None
+        h = hashlib.new("sha256")
+        h.update(signing.secret_key)
+        h.update(msgbuf[:-6])
+        if h.digest()[:6] != bytes(msgbuf[-6:]):
+            return False  # forged or corrupted: no state touched
+        tlow, thigh = self.mav_sign_unpacker.unpack(msgbuf[-12:-6])
+        timestamp = tlow + (thigh << 32)
+        stream_key = (msgbuf[-13], srcSystem, srcComponent)
+        last = signing.stream_timestamps.get(stream_key)
+        if last is not None:
+            if timestamp <= last:
+                return False  # a replay
+        elif timestamp + 6000 * 1000 < signing.timestamp:
+            return False  # a new stream from more than a minute ago
+        signing.stream_timestamps[stream_key] = timestamp
+        signing.timestamp = max(signing.timestamp, timestamp)
+        return True
+
+
 class Codec:
     """One MAVLink 2 encoder/decoder pair with optional signing.
 
@@ -76,7 +110,7 @@ class Codec:
     ) -> None:
         self._sink = _Sink()
         self.encoder = MAVLink(self._sink, source_system, source_component)
-        self.decoder = MAVLink(None, 0, 0)
+        self.decoder = _VerifyFirstMAVLink(None, 0, 0)
         # robust_parsing turns garbage into BAD_DATA messages instead of exceptions.
         self.decoder.robust_parsing = True
         self.signed = signing_key is not None
