@@ -145,3 +145,28 @@ def test_importing_the_boat_side_never_loads_casadi_evaluation_sitl_or_design():
     )
     workstation = (f"{RT}.evaluation", f"{FB}.sitl", "seadrone.design", "casadi", "matplotlib")
     assert not [m for m in loaded if m.startswith(workstation)]
+
+
+def test_mypy_checks_calls_across_the_package_boundary(tmp_path):
+    """`make lint` runs mypy on the installed names (scripts/mypy-view), so a bad call from
+    the boat service into the bridge is an error, not an ``Any``."""
+    view = tmp_path / "view"
+    subprocess.run([str(REPO / "scripts/mypy-view"), str(view)], check=True, timeout=60)
+    probe = view / "seadrone" / "_boundary_probe.py"
+    probe.write_text(
+        "from seadrone.firmware_bridge.mavlink.actuators import ThrustCommander\n\n\n"
+        "def bad(commander: ThrustCommander) -> None:\n"
+        '    commander.send_thrust("port", None, gate=42, bogus=1)\n'
+    )
+    out = subprocess.run(
+        [sys.executable, "-m", "mypy", "--config-file", str(REPO / "pyproject.toml")]
+        + ["--follow-imports=silent", "--cache-dir", str(tmp_path / "cache")]
+        + ["-m", "seadrone._boundary_probe"],
+        cwd=view,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert out.returncode == 1, out.stdout + out.stderr
+    assert 'Argument 1 to "send_thrust"' in out.stdout
+    assert 'Unexpected keyword argument "bogus"' in out.stdout
