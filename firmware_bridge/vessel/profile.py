@@ -32,7 +32,12 @@ from typing import Any
 
 import numpy as np
 
-from seadrone.firmware_bridge.vessel.settings import SettingsError, Table, load_toml
+from seadrone.firmware_bridge.vessel.settings import (
+    SettingsError,
+    Table,
+    check_path_text,
+    load_toml,
+)
 
 PROFILE_DIR = Path(__file__).resolve().parent / "profiles"
 DEFAULT_PROFILE = "wamv"
@@ -228,7 +233,9 @@ def load_profile(
 
     Errors name the file (the profile, or ``override_source`` for a bad override key).
     """
+    check_path_text(override_source or name_or_path, "vessel", name_or_path)
     path = resolve_profile_path(name_or_path)
+    check_path_text(override_source or path, "vessel", str(path))
     if not path.exists() and "/" not in name_or_path and not name_or_path.endswith(".toml"):
         raise SettingsError(
             override_source or path,

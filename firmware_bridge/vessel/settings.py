@@ -16,6 +16,7 @@ import difflib
 import json
 import math
 import os
+import stat
 import tempfile
 import tomllib
 from collections.abc import Iterator, Mapping
@@ -34,18 +35,87 @@ class SettingsError(ValueError):
         super().__init__(f"{where}: {reason}")
 
 
-def load_toml(path: str | Path) -> dict[str, Any]:
-    """Read a TOML file, turning I/O and syntax problems into :class:`SettingsError`."""
+#: Bounds on what a settings file may make us read (issue 13, item 5): a settings file is a
+#: few kB; 1 MiB is generous and keeps ``profile = "/dev/zero"`` from reading for ever.
+MAX_SETTINGS_BYTES = 1 << 20
+#: Linux's PATH_MAX and NAME_MAX (bytes): longer paths cannot be opened, and ``stat`` on them
+#: raises errors that ``Path.exists`` does not swallow.
+MAX_PATH_BYTES = 4096
+MAX_NAME_BYTES = 255
+
+
+def check_path_text(source: str | Path, key: str, text: str) -> None:
+    """Refuse a path that no file can have: empty, a NUL byte, not encodable, longer than
+    ``MAX_PATH_BYTES`` or with a component longer than ``MAX_NAME_BYTES``."""
+    if not text:
+        raise SettingsError(source, key, "empty path")
+    if "\x00" in text:
+        raise SettingsError(source, key, "path contains a NUL byte")
+    try:
+        raw = os.fsencode(text)
+    except UnicodeError:
+        raise SettingsError(source, key, "path is not encodable on this system") from None
+    if len(raw) > MAX_PATH_BYTES:
+        raise SettingsError(source, key, f"path longer than {MAX_PATH_BYTES} bytes")
+    longest = max((len(c) for c in raw.split(b"/")), default=0)
+    if longest > MAX_NAME_BYTES:
+        raise SettingsError(source, key, f"a path component is longer than {MAX_NAME_BYTES} bytes")
+
+
+def read_settings_file(
+    path: str | Path,
+    source: str | Path | None = None,
+    key: str = "",
+    max_bytes: int = MAX_SETTINGS_BYTES,
+) -> bytes:
+    """The bytes of a regular file of at most ``max_bytes``; every problem (missing, a
+    directory or a device, too large, unreadable) is a :class:`SettingsError` naming
+    ``source`` (default: the file itself) and ``key``."""
     p = Path(path)
+    where = p if source is None else source
+
+    def fail(reason: str) -> SettingsError:
+        return SettingsError(where, key, reason if source is None else f"{p}: {reason}")
+
+    check_path_text(where, key, str(p))
+    try:
+        st = p.stat()
+    except FileNotFoundError:
+        raise fail("file not found") from None
+    except OSError as e:
+        raise fail(f"cannot be read ({e.strerror})") from None
+    if not stat.S_ISREG(st.st_mode):
+        raise fail("not a regular file")
+    if st.st_size > max_bytes:
+        raise fail(f"larger than {max_bytes} bytes")
     try:
         with p.open("rb") as f:
-            return tomllib.load(f)
-    except FileNotFoundError:
-        raise SettingsError(p, "", "file not found") from None
+            data = f.read(max_bytes + 1)
+    except OSError as e:
+        raise fail(f"cannot be read ({e.strerror})") from None
+    if len(data) > max_bytes:
+        raise fail(f"larger than {max_bytes} bytes")
+    return data
+
+
+def decode_utf8(data: bytes, source: str | Path, key: str = "") -> str:
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as e:
+        raise SettingsError(source, key, f"not UTF-8 text (byte {e.start}: {e.reason})") from None
+
+
+def load_toml(path: str | Path) -> dict[str, Any]:
+    """Read a TOML file (a regular file of at most ``MAX_SETTINGS_BYTES``, UTF-8), turning
+    I/O, encoding and syntax problems into :class:`SettingsError`."""
+    p = Path(path)
+    text = decode_utf8(read_settings_file(p), p)
+    try:
+        return tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
         raise SettingsError(p, "", f"not valid TOML ({e})") from None
-    except OSError as e:
-        raise SettingsError(p, "", f"cannot be read ({e.strerror})") from None
+    except RecursionError:
+        raise SettingsError(p, "", "not valid TOML (nested too deeply)") from None
 
 
 class Table:
@@ -99,7 +169,10 @@ class Table:
             return float(default)
         if isinstance(value, bool) or not isinstance(value, int | float):
             raise self.error(name, f"must be a number, got {value!r}")
-        x = float(value)
+        try:
+            x = float(value)
+        except OverflowError:  # a TOML integer beyond a double
+            raise self.error(name, f"must be finite, got {value!r}") from None
         if not math.isfinite(x):
             raise self.error(name, f"must be finite, got {value!r}")
         if positive and x <= 0.0:

@@ -65,6 +65,28 @@ file (profile, signing key, tlog, log) are relative to the config file's directo
     file_level = "debug"             # debug: one record per control step
     stderr_level = "info"            # events only (journald under systemd)
 
+Ranges (issue 13, item 5). Beyond "a number, finite, of the right sign", every value must be
+physically and electrically meaningful; the bounds are module constants:
+
+* ``[controller]`` (:data:`CONTROLLER_RANGES`): ``control_period_s`` in [0.02, 1] s (50 Hz is
+  what a 57600 baud line carries with room for telemetry; slower than 1 Hz is not control);
+  speeds <= 10 m/s, accelerations <= 5 m/s^2, lengths within 1 km, ``grid_m`` >= 0.01 m (a
+  finer speed-profile grid is memory, not precision). Overrides per second must fit the link
+  budget: ``(1 / control_period_s) x 65 B`` (a signed RC_CHANNELS_OVERRIDE) plus heartbeats
+  may use at most half of a serial line's ``baud / 10`` bytes per second.
+* ``[controller.weights]``: names must be weights of the generated OCP (the solver manifest,
+  ``generated/manifest.json``), values in [0, 1e6] (1e308 turned every step neutral).
+* ``[link]`` (:data:`LINK_RANGES`): ``heartbeat_period_s`` in [0.2, 2] s (ArduPilot's GCS
+  failsafe needs ours; 1e-9 was a flood), ``vehicle_timeout_s`` in [1.5, 10] s and at least
+  twice our heartbeat period (the vehicle's heartbeat is 1 Hz), ``reconnect_period_s`` and
+  ``command_timeout_s`` in [0.05, 10] s, ``command_retries`` <= 10, serial ``baud`` in
+  [9600, 4000000].
+* ``[safety]``, ``[filter]``, ``[loop]``, ``[mission]``: see the ``_safety`` ... helpers.
+* Paths: no NUL, <= 4096 bytes, components <= 255; files read (profile, plan, signing key)
+  must be regular files (a plan or profile <= 1 MiB, a key exactly 32 bytes); log and tlog
+  paths must be files (not a directory) in an existing, writable directory, and not under
+  ``/proc``, ``/sys`` or ``/dev``.
+
 Why ``max_telemetry_age_s = 0.3``: the design asks for neutral within 0.5 s of telemetry
 stopping. The worst case is the age limit + one control period (0.1 s) + the time to put the
 override on the wire (~10 ms at 57600 baud): 0.3 + 0.1 + 0.01 < 0.5 s. At 10 Hz telemetry
@@ -74,8 +96,9 @@ override on the wire (~10 ms at 57600 baud): 0.3 + 0.1 + 0.01 < 0.5 s. At 10 Hz 
 from __future__ import annotations
 
 import math
+import os
 from collections.abc import Sequence
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
@@ -89,8 +112,16 @@ from seadrone.firmware_bridge.vessel.frames import (
     geodetic_to_enu_m,
 )
 from seadrone.firmware_bridge.vessel.profile import DEFAULT_PROFILE, VesselProfile, load_profile
-from seadrone.firmware_bridge.vessel.settings import SettingsError, Table, load_toml
+from seadrone.firmware_bridge.vessel.settings import (
+    SettingsError,
+    Table,
+    check_path_text,
+    decode_utf8,
+    load_toml,
+    read_settings_file,
+)
 from seadrone.runtime.control.controller import ControllerConfig, parse_controller_config
+from seadrone.runtime.control.guidance import GuidanceConfig
 from seadrone.runtime.control.route import (
     DEFAULT_HEADING_TOLERANCE_DEG,
     DEFAULT_MIN_SEPARATION_M,
@@ -100,7 +131,7 @@ from seadrone.runtime.control.route import (
     StartState,
     Waypoint,
 )
-from seadrone.runtime.control.solver_types import BACKENDS
+from seadrone.runtime.control.solver_types import BACKENDS, MANIFEST, Manifest, SolverLoadError
 from seadrone.runtime.control.state_filter import PositionFilterConfig
 
 #: Modes in which ArduPilot Rover passes RC1/RC3 straight to the thrusters (two paddles).
@@ -111,6 +142,45 @@ MISSION_SOURCES = ("local", "vehicle", "plan")
 LOG_LEVELS = ("debug", "info", "warning", "error")
 #: A prior current faster than this is a typo, not a lake (the boat makes about 2 m/s).
 MAX_PRIOR_CURRENT_M_S = 2.0
+#: (minimum, maximum) of every [controller] number (module docstring); a key missing here is
+#: bounded by ``_DEFAULT_RANGE``.
+CONTROLLER_RANGES: dict[str, tuple[float, float]] = {
+    "control_period_s": (0.02, 1.0),
+    "planning_margin_m": (0.0, 50.0),
+    "reference_margin_m": (0.0, 50.0),
+    "rest_speed_m_s": (1e-3, 1.0),
+    "rest_yaw_rate_deg_s": (1e-3, 30.0),
+    "cruise_speed_m_s": (0.05, 10.0),
+    "accel_m_s2": (1e-3, 5.0),
+    "decel_m_s2": (1e-3, 5.0),
+    "corner_radius_m": (0.0, 100.0),
+    "lateral_accel_m_s2": (1e-3, 5.0),
+    "curvature_window_m": (0.1, 100.0),
+    "corner_speed_ratio_min": (0.01, 1.0),
+    "arrival_radius_m": (0.1, 100.0),
+    "grid_m": (0.01, 10.0),
+    "arc_step_deg": (0.1, 45.0),
+    "search_ahead_m": (1.0, 1000.0),
+}
+_DEFAULT_RANGE = (0.0, 1e3)
+#: Mission points in ENU metres within this of the origin (a boat's working area; farther
+#: belongs in latitude/longitude, where the geodetic conversion stays exact).
+MAX_LOCAL_M = 100_000.0
+MAX_WEIGHT = 1e6
+LINK_RANGES: dict[str, tuple[float, float]] = {
+    "heartbeat_period_s": (0.2, 2.0),
+    "vehicle_timeout_s": (1.5, 10.0),
+    "reconnect_period_s": (0.05, 10.0),
+    "command_timeout_s": (0.05, 10.0),
+}
+MAX_COMMAND_RETRIES = 10
+BAUD_RANGE = (9600, 4_000_000)
+#: Bytes of one signed MAVLink 2 RC_CHANNELS_OVERRIDE / HEARTBEAT on the wire.
+OVERRIDE_FRAME_BYTES = 65
+HEARTBEAT_FRAME_BYTES = 34
+#: Share of a serial line's bytes our own sends may take (the rest is telemetry, AIS).
+UPLINK_SHARE = 0.5
+_NO_LOGS_UNDER = ("/proc", "/sys", "/dev")
 
 
 @dataclass(frozen=True)
@@ -247,11 +317,48 @@ class RuntimeConfig:
         )
 
 
-def _path(base: Path, text: str | None) -> str | None:
+def _path(base: Path, text: str | None, t: Table | None = None, key: str = "") -> str | None:
     if not text:
         return None
+    if t is not None:
+        check_path_text(t.source, t.key(key), text)
     p = Path(text).expanduser()
-    return str(p if p.is_absolute() else base / p)
+    out = str(p if p.is_absolute() else base / p)
+    if t is not None:
+        check_path_text(t.source, t.key(key), out)
+    return out
+
+
+def _check_writable_file(t: Table, key: str, path: str) -> None:
+    """A log file we will append to: not a directory, not a device or /proc, in an existing
+    directory we may write to."""
+    p = Path(path)
+    resolved = Path(os.path.realpath(p))
+    if any(resolved == Path(d) or Path(d) in resolved.parents for d in _NO_LOGS_UNDER):
+        raise t.error(key, f"{path}: not a place for a log file")
+    try:
+        if p.is_dir():
+            raise t.error(key, f"{path} is a directory (give a file name)")
+        if p.exists() and not p.is_file():
+            raise t.error(key, f"{path} is not a regular file")
+        if p.exists() and not os.access(p, os.W_OK):
+            raise t.error(key, f"{path} is not writable")
+        parent = p.parent
+        if not parent.is_dir():
+            raise t.error(key, f"directory {parent} does not exist")
+        if not os.access(parent, os.W_OK | os.X_OK):
+            raise t.error(key, f"directory {parent} is not writable")
+    except OSError as e:
+        raise t.error(key, f"{path}: {e.strerror}") from None
+
+
+def _check_ranges(
+    t: Table, values: dict[str, float], ranges: dict[str, tuple[float, float]]
+) -> None:
+    for name, value in values.items():
+        lo, hi = ranges.get(name, _DEFAULT_RANGE)
+        if not lo <= value <= hi:
+            raise t.error(name, f"must be in [{lo:g}, {hi:g}], got {value!r}")
 
 
 def _link(t: Table, base: Path) -> LinkSettings:
@@ -262,22 +369,47 @@ def _link(t: Table, base: Path) -> LinkSettings:
         except ValueError as e:
             raise t.error("endpoint", str(e)) from None
     settings = LinkSettings.from_table(t)
-    key_path = _path(base, settings.signing_key_path)
+    _check_ranges(t, {k: getattr(settings, k) for k in LINK_RANGES}, LINK_RANGES)
+    if settings.vehicle_timeout_s < 2.0 * settings.heartbeat_period_s:
+        raise t.error("vehicle_timeout_s", "must be at least twice heartbeat_period_s")
+    if settings.command_retries > MAX_COMMAND_RETRIES:
+        raise t.error("command_retries", f"must be <= {MAX_COMMAND_RETRIES}")
+    if isinstance(endpoint, str) and not endpoint.startswith("udp"):
+        lo, hi = BAUD_RANGE
+        if not lo <= settings.baud <= hi:
+            raise t.error("baud", f"must be in [{lo}, {hi}], got {settings.baud}")
+    key_path = _path(base, settings.signing_key_path, t, "signing_key_path")
     if key_path is not None:
+        read_settings_file(key_path, t.source, t.key("signing_key_path"), max_bytes=1024)
         try:
             load_signing_key(key_path)
         except SigningKeyError as e:
             raise t.error("signing_key_path", str(e)) from None
-    tlog_path = _path(base, settings.tlog_path)
-    if tlog_path is not None and not Path(tlog_path).parent.is_dir():
-        raise t.error("tlog_path", f"directory {Path(tlog_path).parent} does not exist")
+    tlog_path = _path(base, settings.tlog_path, t, "tlog_path")
+    if tlog_path is not None:
+        _check_writable_file(t, "tlog_path", tlog_path)
     return replace(settings, signing_key_path=key_path, tlog_path=tlog_path)
+
+
+def _check_link_budget(t: Table, link: LinkSettings, period_s: float) -> None:
+    """Our own sends must fit ``UPLINK_SHARE`` of a serial line (module docstring)."""
+    if link.endpoint.startswith("udp"):
+        return
+    need = OVERRIDE_FRAME_BYTES / period_s + HEARTBEAT_FRAME_BYTES / link.heartbeat_period_s
+    have = UPLINK_SHARE * link.baud / 10.0
+    if need > have:
+        raise t.error(
+            "controller.control_period_s",
+            f"{1.0 / period_s:g} overrides/s need {need:.0f} B/s, more than "
+            f"{UPLINK_SHARE:.0%} of {link.baud} baud ({have:.0f} B/s)",
+        )
 
 
 def _vehicle(t: Table, base: Path, source: Path) -> VehicleConfig:
     name = t.string("profile", DEFAULT_PROFILE)
+    check_path_text(t.source, t.key("profile"), name)
     if name.endswith(".toml") or "/" in name:
-        name = _path(base, name) or name
+        name = _path(base, name, t, "profile") or name
     override = t.raw("override")
     if override is not None and not isinstance(override, dict):
         raise t.error("override", "must be a table")
@@ -306,7 +438,7 @@ def _origin(t: Table) -> GeodeticOrigin | None:
     origin = GeodeticOrigin(
         t.number("latitude_deg", minimum=-90.0, maximum=90.0),
         t.number("longitude_deg", minimum=-180.0, maximum=180.0),
-        t.number("altitude_m", 0.0),
+        t.number("altitude_m", 0.0, minimum=-500.0, maximum=9000.0),
     )
     t.finish()
     return origin
@@ -315,7 +447,7 @@ def _origin(t: Table) -> GeodeticOrigin | None:
 def _point(t: Table, geodetic_allowed: bool) -> MissionPoint:
     has_enu = t.has("x") or t.has("y")
     has_geo = t.has("latitude_deg") or t.has("longitude_deg")
-    speed = t.optional_number("speed", positive=True)
+    speed = t.optional_number("speed", positive=True, maximum=10.0)
     if has_enu and has_geo:
         raise t.error("x", "give x/y or latitude_deg/longitude_deg, not both")
     if has_geo:
@@ -326,7 +458,11 @@ def _point(t: Table, geodetic_allowed: bool) -> MissionPoint:
             longitude_deg=t.number("longitude_deg", minimum=-180.0, maximum=180.0),
             speed_m_s=speed,
         )
-    return MissionPoint(x_m=t.number("x"), y_m=t.number("y"), speed_m_s=speed)
+    return MissionPoint(
+        x_m=t.number("x", minimum=-MAX_LOCAL_M, maximum=MAX_LOCAL_M),
+        y_m=t.number("y", minimum=-MAX_LOCAL_M, maximum=MAX_LOCAL_M),
+        speed_m_s=speed,
+    )
 
 
 def _mission_items(t: Table, base: Path, source: str) -> Mission:
@@ -334,11 +470,18 @@ def _mission_items(t: Table, base: Path, source: str) -> Mission:
         if t.has(key):
             raise t.error(key, f"not used with source = {source!r} (the points come from it)")
     d = Mission(())
-    acceptance = t.number("acceptance_radius_m", d.acceptance_radius_m, positive=True)
-    tol_pos = t.number("position_tolerance_m", d.position_tolerance_m, positive=True)
+    acceptance = t.number(
+        "acceptance_radius_m", d.acceptance_radius_m, positive=True, maximum=1000.0
+    )
+    tol_pos = t.number("position_tolerance_m", d.position_tolerance_m, positive=True, maximum=1e3)
     if source == "plan":
-        plan_file = _path(base, t.string("plan_file"))
+        plan_file = _path(base, t.string("plan_file"), t, "plan_file")
         assert plan_file is not None
+        decode_utf8(
+            read_settings_file(plan_file, t.source, t.key("plan_file")),
+            t.source,
+            t.key("plan_file"),
+        )
         try:
             items = load_plan(plan_file)
         except SettingsError as e:
@@ -358,7 +501,7 @@ def _mission_items(t: Table, base: Path, source: str) -> Mission:
     mission = Mission(
         (),
         source=source,
-        poll_period_s=t.number("poll_period_s", d.poll_period_s, minimum=0.5),
+        poll_period_s=t.number("poll_period_s", d.poll_period_s, minimum=0.5, maximum=3600.0),
         skip_home=t.boolean("skip_home", d.skip_home),
         acceptance_radius_m=acceptance,
         item_timeout_s=t.number("item_timeout_s", d.item_timeout_s, positive=True, maximum=10.0),
@@ -390,8 +533,12 @@ def _mission(t: Table, base: Path) -> Mission:
     point = _point(g, True)
     yaw = math.radians(g.number("yaw_deg")) if g.has("yaw_deg") else None
     g.raw("yaw_deg")
-    tol_pos = g.number("position_tolerance_m", DEFAULT_POSITION_TOLERANCE_M, positive=True)
-    tol_head = g.number("heading_tolerance_deg", DEFAULT_HEADING_TOLERANCE_DEG, positive=True)
+    tol_pos = g.number(
+        "position_tolerance_m", DEFAULT_POSITION_TOLERANCE_M, positive=True, maximum=1e3
+    )
+    tol_head = g.number(
+        "heading_tolerance_deg", DEFAULT_HEADING_TOLERANCE_DEG, positive=True, maximum=180.0
+    )
     g.finish()
     t.finish()
     return Mission((point,), yaw, tol_pos, tol_head)
@@ -400,11 +547,13 @@ def _mission(t: Table, base: Path) -> Mission:
 def _safety(t: Table) -> SafetyConfig:
     d = SafetyConfig()
     s = SafetyConfig(
-        min_separation_m=t.number("min_separation_m", d.min_separation_m, minimum=0.0),
+        min_separation_m=t.number(
+            "min_separation_m", d.min_separation_m, minimum=0.0, maximum=500.0
+        ),
         max_telemetry_age_s=t.number(
             "max_telemetry_age_s", d.max_telemetry_age_s, positive=True, maximum=5.0
         ),
-        ais_max_age_s=t.number("ais_max_age_s", d.ais_max_age_s, positive=True),
+        ais_max_age_s=t.number("ais_max_age_s", d.ais_max_age_s, positive=True, maximum=600.0),
     )
     t.finish()
     return s
@@ -414,8 +563,10 @@ def _filter(t: Table) -> PositionFilterConfig:
     d = PositionFilterConfig()
     cfg = PositionFilterConfig(
         position_gain=t.number("position_gain", d.position_gain, positive=True, maximum=1.0),
-        max_gap_s=t.number("max_gap_s", d.max_gap_s, positive=True),
-        max_jump_m=t.number("max_jump_m", d.max_jump_m, positive=True),
+        max_gap_s=t.number("max_gap_s", d.max_gap_s, positive=True, maximum=60.0),
+        max_jump_m=t.number("max_jump_m", d.max_jump_m, positive=True, maximum=100.0),
+        reacquire_fixes=t.integer("reacquire_fixes", d.reacquire_fixes, minimum=1, maximum=100),
+        neutral_after=t.integer("neutral_after", d.neutral_after, minimum=1, maximum=100),
     )
     t.finish()
     return cfg
@@ -423,15 +574,20 @@ def _filter(t: Table) -> PositionFilterConfig:
 
 def _loop(t: Table, period_s: float) -> LoopConfig:
     d = LoopConfig()
-    deadline = t.optional_number("deadline_s", positive=True)
+    deadline = t.optional_number("deadline_s", positive=True, maximum=10.0 * period_s)
     if deadline is not None and deadline < period_s:
         raise t.error("deadline_s", f"must be >= the control period ({period_s:g} s)")
+    period_ms = period_s * 1e3
     cfg = LoopConfig(
         deadline_s=deadline,
         align_to_telemetry=t.boolean("align_to_telemetry", d.align_to_telemetry),
-        phase_offset_ms=t.number("phase_offset_ms", d.phase_offset_ms, minimum=0.0),
-        phase_slew_ms=t.number("phase_slew_ms", d.phase_slew_ms, positive=True),
-        phase_deadband_ms=t.number("phase_deadband_ms", d.phase_deadband_ms, minimum=0.0),
+        phase_offset_ms=t.number(
+            "phase_offset_ms", d.phase_offset_ms, minimum=0.0, maximum=period_ms
+        ),
+        phase_slew_ms=t.number("phase_slew_ms", d.phase_slew_ms, positive=True, maximum=period_ms),
+        phase_deadband_ms=t.number(
+            "phase_deadband_ms", d.phase_deadband_ms, minimum=0.0, maximum=period_ms
+        ),
     )
     t.finish()
     return cfg
@@ -455,9 +611,9 @@ def _solver(t: Table) -> SolverConfig:
 
 
 def _log(t: Table, base: Path) -> LogConfig:
-    path = _path(base, t.string("path", ""))
-    if path is not None and not Path(path).parent.is_dir():
-        raise t.error("path", f"directory {Path(path).parent} does not exist")
+    path = _path(base, t.string("path", ""), t, "path")
+    if path is not None:
+        _check_writable_file(t, "path", path)
     cfg = LogConfig(
         path=path,
         file_level=t.string("file_level", "debug", choices=LOG_LEVELS),
@@ -465,6 +621,38 @@ def _log(t: Table, base: Path) -> LogConfig:
     )
     t.finish()
     return cfg
+
+
+def _check_controller(t: Table, c: ControllerConfig) -> None:
+    """Ranges of the [controller] numbers and the weights' names and values (module
+    docstring); ``parse_controller_config`` has checked types, finiteness and signs."""
+    values = {
+        f.name: float(getattr(c, f.name))
+        for f in fields(c)
+        if f.name not in ("weights", "guidance_config")
+    }
+    values.update(
+        {f.name: float(getattr(c.guidance_config, f.name)) for f in fields(GuidanceConfig)}
+    )
+    _check_ranges(t, values, CONTROLLER_RANGES)
+    if not c.weights:
+        return
+    known = _ocp_weights()
+    w = t.table("weights")
+    for name, value in c.weights.items():
+        if known is not None and name not in known:
+            raise w.error(name, f"not a weight of the generated OCP (have: {', '.join(known)})")
+        if not 0.0 <= value <= MAX_WEIGHT:
+            raise w.error(name, f"must be in [0, {MAX_WEIGHT:g}], got {value!r}")
+
+
+def _ocp_weights() -> tuple[str, ...] | None:
+    """The OCP's weight names from the solver manifest (None: no manifest to check against;
+    loading the solver then refuses the run with its own error)."""
+    try:
+        return tuple(Manifest.load(MANIFEST).weights)
+    except (SolverLoadError, KeyError, TypeError, AttributeError):
+        return None
 
 
 def parse_runtime_config(data: dict[str, Any], source: str | Path) -> RuntimeConfig:
@@ -478,6 +666,8 @@ def parse_runtime_config(data: dict[str, Any], source: str | Path) -> RuntimeCon
     mission = _mission(t.table("mission", required=True), base)
     controller_data = t.raw("controller") or {}
     controller = parse_controller_config(controller_data, p)
+    _check_controller(Table(controller_data, p, "controller"), controller)
+    _check_link_budget(t, link, controller.control_period_s)
     safety = _safety(t.table("safety"))
     position_filter = _filter(t.table("filter"))
     loop = _loop(t.table("loop"), controller.control_period_s)
