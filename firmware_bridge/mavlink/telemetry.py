@@ -44,6 +44,9 @@ DEFAULT_MESSAGE_RATES_HZ: dict[int, float] = {
     mavlink2.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW: 2.0,
 }
 
+#: Consecutive, self-consistent backward ``time_boot_ms`` frames taken as a vehicle reboot.
+REBOOT_FRAMES = 3
+
 _GPI = "GLOBAL_POSITION_INT"
 _ATT = "ATTITUDE"
 _LPN = "LOCAL_POSITION_NED"
@@ -223,6 +226,11 @@ class Telemetry:
     _problems: dict[str, str] = field(default_factory=dict, init=False, repr=False)
     _contacts: dict[int, AisContact] = field(default_factory=dict, init=False, repr=False)
     implausible_ais: int = field(default=0, init=False)
+    backwards: int = field(default=0, init=False)  # messages dropped for an older time_boot_ms
+    _boot_ms: dict[str, int] = field(default_factory=dict, init=False, repr=False)
+    _backwards_chain: dict[str, tuple[int, int]] = field(
+        default_factory=dict, init=False, repr=False
+    )
     trimmed_ais: int = field(default=0, init=False)
     _own_xy_m: tuple[float, float] = field(default=(0.0, 0.0), init=False, repr=False)
     _ais_max_age_s: float = field(default=math.inf, init=False, repr=False)
@@ -247,11 +255,31 @@ class Telemetry:
             return
         else:
             return
+        if problem is None and not self._time_moves_on(msg_type, msg):
+            self.backwards += 1  # older than the last one used: out of order or replayed
+            return
         if problem is None:
             self._seen[msg_type] = _Seen(msg, received_s)
             self._problems.pop(msg_type, None)
         else:
             self._problems[msg_type] = problem
+
+    def _time_moves_on(self, msg_type: str, msg: Message) -> bool:
+        """Vehicle timestamps are monotonic: a message whose ``time_boot_ms`` is older than
+        the last one used of its type is dropped, unless ``REBOOT_FRAMES`` in a row move
+        forward among themselves (the vehicle rebooted: its clock starts again)."""
+        t = int(getattr(msg, "time_boot_ms", 0))
+        last = self._boot_ms.get(msg_type)
+        chain = self._backwards_chain.pop(msg_type, None)
+        if last is None or t >= last:
+            self._boot_ms[msg_type] = t
+            return True
+        count = chain[1] + 1 if chain is not None and t >= chain[0] else 1
+        if count >= REBOOT_FRAMES:
+            self._boot_ms[msg_type] = t
+            return True
+        self._backwards_chain[msg_type] = (t, count)
+        return False
 
     def stale_reasons(self, now_s: float) -> list[str]:
         """Why :meth:`state` would refuse now (empty when fresh)."""

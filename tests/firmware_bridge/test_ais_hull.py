@@ -96,3 +96,27 @@ def test_the_largest_plausible_hull_is_bounded():
     assert tel.implausible_ais == 0
     assert c.radius_m == pytest.approx(0.5 * math.hypot(MAX_AIS_LENGTH_M, MAX_AIS_BEAM_M))
     assert c.radius_m < 255.0
+
+
+# --- vehicle timestamps are monotonic (issue 13, item 1) ---------------------------------
+
+
+def _gpi(x_m: float, t_ms: int):
+    lat, lon, _ = enu_to_geodetic(x_m, 0.0, 0.0, ORIGIN)
+    return mavlink2.MAVLink_global_position_int_message(
+        t_ms, round(lat * 1e7), round(lon * 1e7), 0, 0, 0, 0, 0, 65535
+    )
+
+
+def test_an_older_time_boot_ms_is_dropped_and_a_reboot_is_taken_after_three_frames():
+    tel = Telemetry(TelemetrySettings(origin=ORIGIN))
+    tel.update(mavlink2.MAVLink_attitude_message(1000, 0, 0, 0, 0, 0, 0), 1.0)
+    tel.update(_gpi(10.0, 5000), 1.0)
+    tel.update(_gpi(99.0, 4900), 1.1)  # out of order / replayed: dropped, counted
+    assert tel.backwards == 1
+    assert tel.state(1.1).x_m == pytest.approx(10.0, abs=0.01)
+    # The vehicle rebooted: its clock starts again and moves on; taken at the third frame.
+    for k, t_ms in enumerate((100, 200, 300)):
+        tel.update(_gpi(20.0 + k, t_ms), 1.2 + 0.1 * k)
+    assert tel.backwards == 3
+    assert tel.state(1.4).x_m == pytest.approx(22.0, abs=0.01)
