@@ -42,6 +42,7 @@ DEFAULT_MESSAGE_RATES_HZ: dict[int, float] = {
     mavlink2.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 5.0,
     mavlink2.MAVLINK_MSG_ID_SYS_STATUS: 1.0,
     mavlink2.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW: 2.0,
+    mavlink2.MAVLINK_MSG_ID_AIS_VESSEL: 2.0,  # one vessel per message (ArduPilot AP_AIS::send)
 }
 
 #: Consecutive, self-consistent backward ``time_boot_ms`` frames taken as a vehicle reboot.

@@ -78,15 +78,14 @@ def link_budget(
         )
 
     add(stub.messages_for(mavlink2.MAVLINK_MSG_ID_HEARTBEAT)[0], DOWN, 1.0, vehicle_codec)
+    ais_id = mavlink2.MAVLINK_MSG_ID_AIS_VESSEL
     for msg_id, rate_hz in message_rates_hz.items():
-        add(stub.messages_for(msg_id)[0], DOWN, rate_hz, vehicle_codec)
+        if msg_id != ais_id:
+            add(stub.messages_for(msg_id)[0], DOWN, rate_hz, vehicle_codec)
     if ais_vessels:
-        add(
-            stub.messages_for(mavlink2.MAVLINK_MSG_ID_AIS_VESSEL)[0],
-            DOWN,
-            ais_rate_hz * ais_vessels,
-            vehicle_codec,
-        )
+        # ArduPilot sends one vessel per AIS_VESSEL slot: the requested rate is the rate.
+        rate = message_rates_hz.get(ais_id, ais_rate_hz * ais_vessels)
+        add(stub.ais.sample(0, 0.0), DOWN, rate, vehicle_codec)
     add(companion_heartbeat(), UP, 1.0, companion_codec)
     commander = ThrustCommander(_Discard(), world.profile)
     pwm = commander.send_thrust(120.0, -60.0)
@@ -141,10 +140,12 @@ def budget_markdown(lines: list[BudgetLine], baud: int = 57600, signed: bool = T
     )
     out += [
         "",
-        "AIS_VESSEL assumes 5 vessels reported at 1 Hz each. The design rule is at most 50% of",
-        "the capacity per direction, leaving room for parameter downloads, STATUSTEXT and",
-        "retries. The runtime requests these rates with MAV_CMD_SET_MESSAGE_INTERVAL",
-        "(`telemetry.DEFAULT_MESSAGE_RATES_HZ`); RC_CHANNELS_OVERRIDE goes at the control rate.",
+        "AIS_VESSEL: ArduPilot sends one vessel per message at the requested rate (AP_AIS::send),",
+        "the rate covering new reports (2-10 s under way) and 30 s re-sends. The design rule is at",
+        "most 50% of the capacity per direction, leaving room for parameter downloads,",
+        "STATUSTEXT and retries. The runtime requests these rates with",
+        "MAV_CMD_SET_MESSAGE_INTERVAL (`telemetry.DEFAULT_MESSAGE_RATES_HZ`);",
+        "RC_CHANNELS_OVERRIDE goes at the control rate.",
         "",
     ]
     if not all(math.isfinite(line.worst_bytes_s) for line in lines):

@@ -140,10 +140,11 @@ def rover_parameters(firmware: str = "4.6") -> dict[str, ParamSpec]:
     return p
 
 
-#: The parameters that make a boat without an RC receiver drive port/starboard thrust as
-#: sent and go to neutral within 1.5 s of the companion dying (the same set the runtime
-#: applies: :data:`~seadrone.firmware_bridge.mavlink.ardupilot.RECOMMENDED_ARDUPILOT_PARAMS`).
-RECOMMENDED_BOAT_PARAMS: Mapping[str, float] = RECOMMENDED_ARDUPILOT_PARAMS
+#: The simulated boat the runtime is built for: what the runtime applies
+#: (:data:`~seadrone.firmware_bridge.mavlink.ardupilot.RECOMMENDED_ARDUPILOT_PARAMS`: port /
+#: starboard thrust as sent, neutral within 1.5 s of the companion dying without a receiver)
+#: plus the hardware the runtime cannot set up itself: an AIS receiver (AIS_TYPE 1, NMEA).
+RECOMMENDED_BOAT_PARAMS: Mapping[str, float] = {**RECOMMENDED_ARDUPILOT_PARAMS, "AIS_TYPE": 1.0}
 
 #: The same as a ``.parm`` file beside this module (for ``--params`` / MAVProxy ``param load``).
 RECOMMENDED_PARM_FILE = Path(__file__).with_name("seadrone-boat.parm")

@@ -72,6 +72,7 @@ from seadrone.firmware_bridge.mavlink.transport import (
     TransportLost,
     UdpTransport,
 )
+from seadrone.firmware_bridge.sitl.ais import AisReceiver
 from seadrone.firmware_bridge.sitl.params import (
     ParamSpec,
     coerce,
@@ -112,7 +113,8 @@ DEFAULT_STUB_RATES_HZ: Mapping[int, float] = {
     _MSG.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 5.0,
     _MSG.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 5.0,
     _MSG.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW: 2.0,
-    _MSG.MAVLINK_MSG_ID_AIS_VESSEL: 1.0,
+    # Rover: AIS_VESSEL is in the ADSB stream, default rate 0 (sent only when requested).
+    _MSG.MAVLINK_MSG_ID_AIS_VESSEL: 0.0,
 }
 
 # REQUEST_DATA_STREAM (MAVProxy sends it on connect): stream group -> messages.
@@ -125,6 +127,9 @@ _DATA_STREAMS: Mapping[int, tuple[int, ...]] = {
     ),
     _MSG.MAV_DATA_STREAM_EXTRA1: (_MSG.MAVLINK_MSG_ID_ATTITUDE,),
 }
+#: ArduPilot's STREAM_ADSB has no MAV_DATA_STREAM number: only MAV_DATA_STREAM_ALL sets it
+#: (GCS_MAVLINK::handle_request_data_stream loops over all streams but PARAMS).
+_ADSB_STREAM: tuple[int, ...] = (_MSG.MAVLINK_MSG_ID_AIS_VESSEL,)
 
 _FORCE_ARM_MAGIC = 21196
 _FIRMWARE_VERSION = (4 << 24) | (5 << 16) | (7 << 8) | _MSG.FIRMWARE_VERSION_TYPE_OFFICIAL
@@ -245,6 +250,9 @@ class StubSettings:
     #: An RC receiver's PWM per channel (1-based), read every loop; None: no receiver (an
     #: expired override then stays, as on a Rover that has never seen one).
     rc_receiver: Mapping[int, int] | None = None
+    #: Every scenario vessel's AIS report interval (s); None: ITU-R M.1371's (2-10 s under
+    #: way, 3 min at anchor; see :mod:`.ais`).
+    ais_report_interval_s: float | None = None
     #: The outputs the port and starboard ESCs are wired to (SERVO_OUTPUT_RAW numbering).
     thruster_outputs: tuple[int, int] = (1, 3)
 
@@ -445,8 +453,14 @@ class SitlStub:
         self._servo_us = np.full(2, world.profile.pwm.neutral_us, dtype=int)
         self._intervals_s: dict[int, float] = {}
         self._next_due_s: dict[int, float] = {}
-        for msg_id, rate_hz in s.message_rates_hz.items():
+        self._stream_prefix = "MAV1_" if s.firmware == "4.7" else "SR1_"
+        rates = dict(s.message_rates_hz)
+        adsb_hz = float(self._params[self._stream_prefix + "ADSB"])
+        if adsb_hz > 0 and not rates.get(_MSG.MAVLINK_MSG_ID_AIS_VESSEL):
+            rates[_MSG.MAVLINK_MSG_ID_AIS_VESSEL] = adsb_hz
+        for msg_id, rate_hz in rates.items():
             self._set_interval(msg_id, 1.0 / rate_hz if rate_hz > 0.0 else 0.0)
+        self.ais = AisReceiver(world.obstacles, world.origin, world.seed, s.ais_report_interval_s)
         self._next_open_wall_s = 0.0
         self._next_tick_wall_s: float | None = None
         self._mission: list[MissionItem] = [MissionItem(**d) for d in stored.get("mission", [])]
@@ -678,6 +692,8 @@ class SitlStub:
     def _step(self) -> None:
         dt = self.settings.physics_step_s
         self._time_s += dt
+        if int(self._params["AIS_TYPE"]) != 0:
+            self.ais.update(self._world_time_s, self._time_s, self._params["AIS_TIME_OUT"])
         outputs = self.vehicle.update(self._time_s, dt, self._control, self.settings.rc_receiver)
         self._set_outputs(outputs)
         self.counters.override_timeouts = self.vehicle.override_expiries
@@ -705,6 +721,11 @@ class SitlStub:
         self._outputs = outputs
         port, starboard = self.settings.thruster_outputs
         self._servo_us = np.array([outputs.get(port, 0), outputs.get(starboard, 0)], dtype=int)
+
+    def _default_rate_hz(self, msg_id: int) -> float:
+        if msg_id == _MSG.MAVLINK_MSG_ID_AIS_VESSEL:
+            return float(self._params[self._stream_prefix + "ADSB"])
+        return float(DEFAULT_STUB_RATES_HZ.get(msg_id, 0.0))
 
     def _set_interval(self, msg_id: int, interval_s: float) -> None:
         if interval_s <= 0.0:
@@ -736,7 +757,7 @@ class SitlStub:
             _MSG.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: lambda: [self._global_position()],
             _MSG.MAVLINK_MSG_ID_LOCAL_POSITION_NED: lambda: [self._local_position()],
             _MSG.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW: lambda: [self._servo_output()],
-            _MSG.MAVLINK_MSG_ID_AIS_VESSEL: self._ais_vessels,
+            _MSG.MAVLINK_MSG_ID_AIS_VESSEL: self._ais_vessel,
             _MSG.MAVLINK_MSG_ID_AUTOPILOT_VERSION: lambda: [self._autopilot_version()],
         }
         builder = builders.get(msg_id)
@@ -838,45 +859,12 @@ class SitlStub:
             int(self._time_s * 1e6) & 0xFFFFFFFF, 0, *servos
         )
 
-    def _ais_vessels(self) -> list[Message]:
-        out = []
-        flags = (
-            _MSG.AIS_FLAGS_POSITION_ACCURACY
-            | _MSG.AIS_FLAGS_VALID_COG
-            | _MSG.AIS_FLAGS_VALID_VELOCITY
-            | _MSG.AIS_FLAGS_VALID_DIMENSIONS
-            | _MSG.AIS_FLAGS_VALID_NAME
-        )
-        for i, ob in enumerate(self.world.obstacles):
-            x, y = ob.position_at(self._world_time_s)
-            lat, lon, _ = enu_to_geodetic(x, y, 0.0, self.world.origin)
-            course_rad, speed_m_s = ob.course_speed_at(self._world_time_s)
-            # Heading = COG: the simulated vessel has no drift or leeway.
-            cog_cdeg = int(round(math.degrees(course_rad) * 100.0)) % 36000
-            size_m = max(1, int(round(ob.radius_m)))
-            name = (ob.name or f"OBSTACLE {i}").upper().encode("ascii", "replace")[:20]
-            out.append(
-                _MSG.MAVLink_ais_vessel_message(
-                    ob.mmsi or 970_000_001 + i,
-                    int(round(lat * 1e7)),
-                    int(round(lon * 1e7)),
-                    cog_cdeg,
-                    cog_cdeg,
-                    min(65534, int(round(speed_m_s * 100.0))),
-                    0,
-                    _MSG.AIS_NAV_STATUS_UNDER_WAY,
-                    _MSG.AIS_TYPE_UNKNOWN,
-                    size_m,
-                    size_m,
-                    min(255, size_m),
-                    min(255, size_m),
-                    b"",
-                    name,
-                    0,
-                    flags,
-                )
-            )
-        return out
+    def _ais_vessel(self) -> list[Message]:
+        """AP_AIS::send: one vessel per call, only with AIS_TYPE set."""
+        if int(self._params["AIS_TYPE"]) == 0:
+            return []
+        msg = self.ais.send(self._time_s)
+        return [msg] if msg is not None else []
 
     def _autopilot_version(self) -> Message:
         caps = (
@@ -957,14 +945,18 @@ class SitlStub:
                 return int(_MSG.MAV_RESULT_DENIED)
             return self._set_mode(int(p[1]))
         if command == _MSG.MAV_CMD_SET_MESSAGE_INTERVAL:
+            # GCS_MAVLINK::set_message_interval: unknown id or interval < -1 DENIED (since
+            # 4.6.2), -1 stops, 0 back to the default, < 1 ms is 1 ms, > 60 s is 60 s.
             msg_id, interval_us = int(p[0]), p[1]
-            if msg_id not in DEFAULT_STUB_RATES_HZ:
+            if p[2] != 0 or msg_id not in DEFAULT_STUB_RATES_HZ or interval_us < -1:
                 return int(_MSG.MAV_RESULT_DENIED)
-            if interval_us == 0:  # 0: back to the default rate
-                rate_hz = DEFAULT_STUB_RATES_HZ[msg_id]
+            if interval_us == 0:
+                rate_hz = self._default_rate_hz(msg_id)
                 self._set_interval(msg_id, 1.0 / rate_hz if rate_hz > 0 else 0.0)
+            elif interval_us == -1:
+                self._set_interval(msg_id, 0.0)
             else:
-                self._set_interval(msg_id, interval_us * 1e-6 if interval_us > 0 else 0.0)
+                self._set_interval(msg_id, min(60.0, max(0.001, interval_us * 1e-6)))
             return int(_MSG.MAV_RESULT_ACCEPTED)
         if command == _MSG.MAV_CMD_GET_MESSAGE_INTERVAL:
             msg_id = int(p[0])
@@ -1110,15 +1102,14 @@ class SitlStub:
     def _on_request_data_stream(self, msg: Message) -> None:
         if not self._for_us(msg.target_system):
             return
-        streams = (
-            list(_DATA_STREAMS)
-            if msg.req_stream_id == _MSG.MAV_DATA_STREAM_ALL
-            else [msg.req_stream_id]
-        )
-        for stream in streams:
-            for msg_id in _DATA_STREAMS.get(stream, ()):
-                on = msg.start_stop and msg.req_message_rate > 0
-                self._set_interval(msg_id, 1.0 / msg.req_message_rate if on else 0.0)
+        all_streams = msg.req_stream_id == _MSG.MAV_DATA_STREAM_ALL
+        streams = list(_DATA_STREAMS) if all_streams else [msg.req_stream_id]
+        ids = [i for stream in streams for i in _DATA_STREAMS.get(stream, ())]
+        if all_streams:
+            ids += _ADSB_STREAM
+        on = msg.start_stop and msg.req_message_rate > 0
+        for msg_id in ids:
+            self._set_interval(msg_id, 1.0 / msg.req_message_rate if on else 0.0)
 
     def _on_mission_request_list(self, msg: Message) -> None:
         if self._for_us(msg.target_system):

@@ -52,8 +52,8 @@ from typing import Any
 
 import numpy as np
 
-from seadrone.firmware_bridge.mavlink.ardupilot import RECOMMENDED_ARDUPILOT_PARAMS
 from seadrone.firmware_bridge.mavlink.transport import FdTransport, Transport, TransportLost
+from seadrone.firmware_bridge.sitl.params import RECOMMENDED_BOAT_PARAMS
 from seadrone.firmware_bridge.sitl.pty import open_pty_pair
 from seadrone.firmware_bridge.sitl.stub import (
     SitlStub,
@@ -127,9 +127,9 @@ def world_from_scenario(
 
 
 def recommended_stub_settings(**overrides: Any) -> StubSettings:
-    """A stub configured as DESIGN.md recommends for the vehicle (RC_OVERRIDE_TIME 0.5 s,
-    no dead band on RC1/RC3, GCS failsafe on)."""
-    return StubSettings(params=dict(RECOMMENDED_ARDUPILOT_PARAMS), **overrides)
+    """A stub configured as the boat the runtime is built for: RECOMMENDED_ARDUPILOT_PARAMS
+    (thrust path and failsafes) plus an AIS receiver (sitl.params.RECOMMENDED_BOAT_PARAMS)."""
+    return StubSettings(params=dict(RECOMMENDED_BOAT_PARAMS), **overrides)
 
 
 # --- a paced serial line ------------------------------------------------------------------

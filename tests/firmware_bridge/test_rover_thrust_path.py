@@ -123,8 +123,8 @@ def test_skid_outputs_on_whichever_servos_carry_73_and_74():
 def test_the_recommended_parm_file_equals_the_recommended_parameters():
     parm = P.load_parm(P.RECOMMENDED_PARM_FILE)
     assert parm.pop("FRAME_CLASS") == 2
-    assert parm == RECOMMENDED_ARDUPILOT_PARAMS
-    assert P.RECOMMENDED_BOAT_PARAMS == RECOMMENDED_ARDUPILOT_PARAMS
+    assert parm == P.RECOMMENDED_BOAT_PARAMS
+    assert {k: v for k, v in parm.items() if k != "AIS_TYPE"} == RECOMMENDED_ARDUPILOT_PARAMS
 
 
 def test_parm_files_and_firmware_names(tmp_path):

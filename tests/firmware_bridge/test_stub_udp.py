@@ -14,6 +14,7 @@ from seadrone.firmware_bridge.sitl.stub import (
     DEFAULT_PARAMETERS,
     SitlStub,
     StubObstacle,
+    StubSettings,
     StubWorld,
     cruise_thrust_n,
 )
@@ -176,8 +177,11 @@ def test_ais_vessel_for_each_obstacle_moves_at_constant_velocity(stubs, gcs):
             StubObstacle(0.0, 80.0, 1.5, 0.0, 0.0),
         ]
     )
-    stub, port = stubs.udp(world)
+    # An AIS receiver fitted, reports every second (realistic intervals: test_stub_ais.py),
+    # AIS_VESSEL requested as the runtime does.
+    stub, port = stubs.udp(world, StubSettings(params={"AIS_TYPE": 1}, ais_report_interval_s=1.0))
     conn = gcs(port)
+    command(conn, m.MAV_CMD_SET_MESSAGE_INTERVAL, m.MAVLINK_MSG_ID_AIS_VESSEL, 100_000)
     reports = {}
     while len(reports) < 2:
         msg = conn.recv_match(type="AIS_VESSEL", blocking=True, timeout=WAIT_S)
@@ -219,8 +223,7 @@ def test_a_scripted_manoeuvre_changes_the_ais_course_speed_and_track():
     stub = SitlStub(world, UdpTransport("127.0.0.1", 0, listen=True))
 
     def ais():
-        (msg,) = stub.messages_for(m.MAVLINK_MSG_ID_AIS_VESSEL)
-        return msg
+        return stub.ais.sample(0, stub.world_time_s)  # the report the vessel would make now
 
     before = ais()
     assert (before.COG, before.heading, before.velocity) == (9000, 9000, 150)
