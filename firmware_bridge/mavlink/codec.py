@@ -8,7 +8,11 @@ environment.
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
+import logging
+import math
+import os
 import struct
 import time
 from collections.abc import Callable, Iterator
@@ -147,23 +151,128 @@ class Codec:
 _TLOG_STAMP = struct.Struct(">Q")
 
 
+#: ``.tlog`` defaults (issue 13, item 4): flushed at least once a second (SIGKILL loses at
+#: most ~1 s), rotated at 64 MiB, rotated files kept up to 512 MiB in total (the oldest go
+#: first). At 10 Hz telemetry a run writes ~23 MB/h, so that is ~20 h of history.
+TLOG_FLUSH_PERIOD_S = 1.0
+TLOG_MAX_BYTES = 64 << 20
+TLOG_MAX_TOTAL_BYTES = 512 << 20
+
+_log = logging.getLogger(__name__)
+
+
 class TlogWriter:
-    """Appends frames to a ``.tlog`` (readable by ``mavlogdump.py`` and MAVExplorer)."""
+    """Writes frames to a ``.tlog`` (readable by ``mavlogdump.py`` and MAVExplorer) that
+    survives: the configured path is always the current run's file, and what was there
+    before (a previous run's log) is first renamed to ``<stem>-<UTC start time>.tlog``
+    beside it, never erased; the file is flushed at least every ``flush_period_s``; when it
+    reaches ``max_bytes`` it is rotated the same way, and rotated files beyond
+    ``max_total_bytes`` are deleted oldest first. A failing or full disk degrades logging,
+    never the caller: the first error is one warning, every one is counted in ``errors``
+    (frames not written in ``dropped``), and the writer retries at the next flush period.
+    """
 
-    def __init__(self, path: str | Path) -> None:
+    def __init__(
+        self,
+        path: str | Path,
+        flush_period_s: float = TLOG_FLUSH_PERIOD_S,
+        max_bytes: int = TLOG_MAX_BYTES,
+        max_total_bytes: int = TLOG_MAX_TOTAL_BYTES,
+    ) -> None:
         self.path = Path(path)
-        self._file: BinaryIO | None = self.path.open("wb")
+        self.flush_period_s = flush_period_s
+        self.max_bytes = max_bytes
+        self.max_total_bytes = max_total_bytes
+        self.errors = 0
+        self.dropped = 0
+        self.rotations = 0
+        self._file: BinaryIO | None = None
+        self._size = 0
+        self._flushed_s = time.monotonic()
+        self._retry_s = -math.inf
+        self._closed = False
+        self._open()
 
-    def write(self, frame: bytes, unix_time_s: float | None = None) -> None:
-        if self._file is None:
-            return
-        t = time.time() if unix_time_s is None else unix_time_s
-        self._file.write(_TLOG_STAMP.pack(int(t * 1e6)) + frame)
+    def _rotated_name(self) -> Path:
+        stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime())
+        candidate = self.path.with_name(f"{self.path.stem}-{stamp}{self.path.suffix}")
+        n = 1
+        while candidate.exists():
+            candidate = self.path.with_name(f"{self.path.stem}-{stamp}-{n}{self.path.suffix}")
+            n += 1
+        return candidate
 
-    def close(self) -> None:
+    def _open(self) -> None:
+        try:
+            if self.path.exists() and self.path.stat().st_size > 0:
+                os.replace(self.path, self._rotated_name())
+                self._prune()
+            self._file = self.path.open("wb")
+            self._size = 0
+        except OSError as e:
+            self._failed(e)
+
+    def _prune(self) -> None:
+        rotated = sorted(
+            self.path.parent.glob(f"{self.path.stem}-*{self.path.suffix}"),
+            key=lambda p: p.stat().st_mtime,
+        )
+        total = sum(p.stat().st_size for p in rotated)
+        for old in rotated:
+            if total <= self.max_total_bytes:
+                break
+            total -= old.stat().st_size
+            old.unlink(missing_ok=True)
+
+    def _failed(self, e: OSError) -> None:
+        if self.errors == 0:
+            _log.warning(
+                "tlog %s: %s; logging degraded, control goes on (errors are counted)",
+                self.path,
+                e.strerror or e,
+            )
+        self.errors += 1
+        self._retry_s = time.monotonic() + self.flush_period_s
         f, self._file = self._file, None
         if f is not None:
-            f.close()
+            with contextlib.suppress(OSError):
+                f.close()
+
+    def write(self, frame: bytes, unix_time_s: float | None = None) -> None:
+        if self._closed:
+            return
+        if self._file is None and time.monotonic() >= self._retry_s:
+            self._open()
+        f = self._file
+        if f is None:
+            self.dropped += 1
+            return
+        t = time.time() if unix_time_s is None else unix_time_s
+        record = _TLOG_STAMP.pack(int(t * 1e6)) + frame
+        try:
+            f.write(record)
+            self._size += len(record)
+            now = time.monotonic()
+            if now - self._flushed_s >= self.flush_period_s:
+                f.flush()
+                self._flushed_s = now
+            if self._size >= self.max_bytes:
+                f.close()
+                self._file = None
+                self.rotations += 1
+                self._open()
+        except OSError as e:
+            self.dropped += 1
+            self._failed(e)
+
+    def close(self) -> None:
+        self._closed = True
+        f, self._file = self._file, None
+        if f is not None:
+            try:
+                f.close()
+            except OSError as e:
+                self._failed(e)
 
 
 def read_tlog(path: str | Path) -> Iterator[tuple[float, Message]]:
