@@ -6,9 +6,11 @@ the JSON-lines handlers (stderr, and a file) for the duration of a run.
 
 from __future__ import annotations
 
+import contextlib
 import enum
 import json
 import logging
+import logging.handlers
 import math
 import sys
 from collections.abc import Iterator
@@ -62,6 +64,35 @@ class JsonLinesFormatter(logging.Formatter):
         return json.dumps(out, separators=(",", ":"))
 
 
+#: The JSON-lines log (issue 13, item 4): appended (a restart keeps the previous run),
+#: flushed per record (Python's FileHandler), rotated at 64 MiB keeping 8 old files
+#: (``run.jsonl.1`` .. ``.8``: at most 576 MiB, ~24 h of DEBUG step records at 10 Hz).
+LOG_MAX_BYTES = 64 << 20
+LOG_BACKUPS = 8
+
+
+class SurvivingFileHandler(logging.handlers.RotatingFileHandler):
+    """A rotating JSON-lines file whose failures (full disk, I/O error) never reach the
+    control loop and never flood stderr with tracebacks: the first is one line on stderr,
+    every one is counted in ``failures`` and the record is dropped."""
+
+    def __init__(self, path: str) -> None:
+        super().__init__(
+            path, maxBytes=LOG_MAX_BYTES, backupCount=LOG_BACKUPS, encoding="utf-8", delay=True
+        )
+        self.failures = 0
+
+    def handleError(self, record: logging.LogRecord) -> None:  # noqa: N802 (logging's name)
+        self.failures += 1
+        if self.failures == 1:
+            err = sys.exc_info()[1]
+            with contextlib.suppress(Exception):
+                sys.stderr.write(
+                    f"seadrone: log file {self.baseFilename}: {err}; logging to it degraded, "
+                    "control goes on\n"
+                )
+
+
 def emit(level: int, event: str, msg: str = "", **fields: Any) -> None:
     """Log one structured event (``fields`` become top-level keys of the JSON line)."""
     if log.isEnabledFor(level):
@@ -80,7 +111,7 @@ def structured_logging(
     stderr.setLevel(stderr_level.upper())
     handlers.append(stderr)
     if path:
-        f = logging.FileHandler(path, encoding="utf-8")
+        f = SurvivingFileHandler(path)
         f.setLevel(file_level.upper())
         handlers.append(f)
     for h in handlers:

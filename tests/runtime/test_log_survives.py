@@ -1,0 +1,58 @@
+"""The JSON-lines log survives (issue 13, item 4): appended across runs, rotated by size,
+and a failing disk is one line on stderr and a count, never an exception or a flood."""
+
+from __future__ import annotations
+
+import logging
+
+from seadrone.runtime.service.log import SurvivingFileHandler, emit, structured_logging
+
+
+def test_a_restart_appends_and_size_rotation_keeps_the_backups(tmp_path):
+    path = tmp_path / "run.jsonl"
+    for run in range(2):
+        with structured_logging(str(path), "debug", "error"):
+            emit(logging.INFO, "start", f"run {run}")
+    lines = path.read_text().splitlines()
+    assert len(lines) == 2 and '"run 0"' in lines[0] and '"run 1"' in lines[1]
+    h = SurvivingFileHandler(str(tmp_path / "small.jsonl"))
+    h.maxBytes = 200
+    log = logging.getLogger("test-rotation")
+    log.addHandler(h)
+    log.propagate = False
+    try:
+        for k in range(100):
+            log.warning("record %d %s", k, "x" * 50)
+    finally:
+        log.removeHandler(h)
+        h.close()
+    backups = sorted(tmp_path.glob("small.jsonl.*"))
+    assert 1 <= len(backups) <= 8
+
+
+def test_a_failing_disk_is_one_line_and_counted(tmp_path, capsys):
+    h = SurvivingFileHandler(str(tmp_path / "run.jsonl"))
+
+    class Full:
+        def write(self, _s: str) -> int:
+            raise OSError(28, "No space left on device")
+
+        def flush(self) -> None:
+            pass
+
+        def close(self) -> None:
+            pass
+
+    h.stream = Full()  # type: ignore[assignment]
+    h.maxBytes = 0  # no rotation: write straight into the failing stream
+    log = logging.getLogger("test-full-disk")
+    log.addHandler(h)
+    log.propagate = False
+    try:
+        for k in range(50):
+            log.warning("step %d", k)  # never raises
+    finally:
+        log.removeHandler(h)
+    err = capsys.readouterr().err
+    assert h.failures == 50 and err.count("\n") == 1 and "No space" in err
+    assert "Traceback" not in err
