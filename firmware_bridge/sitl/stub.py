@@ -867,10 +867,15 @@ class SitlStub:
         return [msg] if msg is not None else []
 
     def _autopilot_version(self) -> Message:
+        # GCS_MAVLINK::capabilities + Rover's (GCS_MAVLink_Rover.cpp), as far as the stub
+        # implements them: MISSION_INT (MAVSDK refuses missions without it), COMMAND_INT,
+        # PARAM_FLOAT, MAVLINK2. Not claimed: MISSION_FLOAT (no legacy MISSION_ITEM
+        # upload), FTP, fence/rally, SET_POSITION_TARGET_*, COMPASS_CALIBRATION.
         caps = (
             _MSG.MAV_PROTOCOL_CAPABILITY_MAVLINK2
             | _MSG.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
             | _MSG.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+            | _MSG.MAV_PROTOCOL_CAPABILITY_MISSION_INT
         )
         return _MSG.MAVLink_autopilot_version_message(
             caps, _FIRMWARE_VERSION, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, self.system_id
@@ -1009,6 +1014,11 @@ class SitlStub:
         except ValueError:
             return int(_MSG.MAV_RESULT_FAILED)
         if mode == RoverMode.INITIALISING:
+            return int(_MSG.MAV_RESULT_FAILED)
+        if mode == RoverMode.AUTO and mode != self._mode and not self._mission:
+            # ModeAuto::_enter: "No Mission. Can't set AUTO." (Rover counts home as item 0,
+            # which this stub does not store: an empty list here is Rover's <= 1 commands).
+            log.info("stub: No Mission. Can't set AUTO.")
             return int(_MSG.MAV_RESULT_FAILED)
         if mode != self._mode:
             log.info("stub: mode %s", mode.name)

@@ -81,3 +81,31 @@ def test_request_data_stream_all_turns_the_adsb_stream_on_and_negative_intervals
     stub.tick()
     c.received()
     assert _run(c, 3.0) == []
+
+
+def test_autopilot_version_claims_mission_int_and_auto_needs_a_mission():
+    from seadrone.firmware_bridge.mavlink.ardupilot import RoverMode
+    from seadrone.firmware_bridge.mavlink.mission import MissionItem
+
+    stub, c = make()
+    c.command(m.MAV_CMD_REQUEST_MESSAGE, m.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
+    stub.tick()
+    (version,) = c.received("AUTOPILOT_VERSION")
+    for cap in (
+        m.MAV_PROTOCOL_CAPABILITY_MISSION_INT,
+        m.MAV_PROTOCOL_CAPABILITY_COMMAND_INT,
+        m.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT,
+        m.MAV_PROTOCOL_CAPABILITY_MAVLINK2,
+    ):
+        assert version.capabilities & cap
+    c.set_mode(RoverMode.AUTO)
+    stub.tick()
+    assert stub.mode != RoverMode.AUTO
+    assert [a.result for a in c.received("COMMAND_ACK")] == [m.MAV_RESULT_FAILED]
+    c.send(m.MAVLink_mission_count_message(1, 1, 1, 0))
+    stub.tick()
+    c.send(MissionItem.waypoint(0, 63.44, 10.40).to_message(1, 1))
+    stub.tick()
+    c.set_mode(RoverMode.AUTO)
+    stub.tick()
+    assert stub.mode == RoverMode.AUTO

@@ -28,7 +28,6 @@ from typing import Any
 
 import pytest
 
-from seadrone.firmware_bridge.mavlink.codec import mavlink2
 from seadrone.firmware_bridge.mavlink.transport import UdpTransport
 from seadrone.firmware_bridge.sitl.stub import SitlStub
 from seadrone.firmware_bridge.vessel.frames import yaw_rad_to_course_deg
@@ -86,8 +85,9 @@ def test_stub_traffic_follows_the_scenario_motion_exactly(path):
                 assert math.degrees(course_rad) == pytest.approx(
                     yaw_rad_to_course_deg(math.atan2(vy, vx)), abs=1e-6
                 )
-    # What AIS says at the start is the initial course and speed of every vessel.
-    ais = stub.messages_for(mavlink2.MAVLINK_MSG_ID_AIS_VESSEL)
+    # What AIS says at the start is the initial course and speed of every vessel (the
+    # report each would make; the stub sends one vessel per AIS_VESSEL, as Rover does).
+    ais = [stub.ais.sample(i, 0.0) for i in range(len(world.obstacles))]
     for msg, o in zip(ais, sc.obstacles, strict=True):
         cog_cdeg = round(yaw_rad_to_course_deg(o.yaw_rad) * 100.0) % 36000
         assert (msg.COG, msg.velocity) == (cog_cdeg, round(o.speed_m_s * 100.0))
