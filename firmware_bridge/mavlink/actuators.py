@@ -54,6 +54,8 @@ class NeutralReason(enum.Enum):
     LINK_LOST = "vehicle link lost"
     VEHICLE_SETUP = "vehicle set-up in progress"
     NO_MISSION = "no mission to fly"
+    STEP_OVERRUN = "control step overran the fallback horizon"
+    UNSAFE_PARAMS = "vehicle failsafe parameters unsafe"
 
 
 @dataclass(frozen=True)

@@ -17,8 +17,13 @@ All times are the link's clock's seconds (``clock.py``: ``time.monotonic()`` by 
 I/O thread reads, decodes, dispatches and sends our heartbeat; any thread may send. With
 ``io_thread=False`` (lockstep, on a simulated clock) there is no I/O thread: whoever drives
 the clock calls :meth:`Link.pump`, which does one non-blocking pass of the same work.
-Only messages from the configured vehicle system id reach listeners and waiters (others are
-counted in :class:`LinkStats`).
+Only messages from the configured vehicle system *and* component reach listeners and waiters
+(another system is ``foreign_frames``, the vehicle's system id with another component is
+``impostor_frames`` in :class:`LinkStats`: a second component cannot feed telemetry or a
+heartbeat). With ``udpin`` the transport answers only a peer that has proven itself
+(:meth:`Link._proves`: a datagram holding a frame from the vehicle's system/component that
+the codec accepts, i.e. validly signed when signing is on; or one of ``udpin_peers``), and
+while that peer is heard from another one cannot take its place (transport.py).
 
 System ids: ArduPilot accepts ``RC_CHANNELS_OVERRIDE`` only from ``SYSID_MYGCS`` (default
 255), and its GCS failsafe counts heartbeats from that id. So the link's *source system* is
@@ -44,7 +49,12 @@ from seadrone.firmware_bridge.mavlink.codec import (
     load_signing_key,
     mavlink2,
 )
-from seadrone.firmware_bridge.mavlink.transport import Transport, TransportLost, make_transport
+from seadrone.firmware_bridge.mavlink.transport import (
+    Transport,
+    TransportLost,
+    UdpTransport,
+    make_transport,
+)
 from seadrone.firmware_bridge.vessel.settings import Table
 
 log = logging.getLogger(__name__)
@@ -134,6 +144,7 @@ class LinkSettings:
     ``signing_key_path``        raw 32-byte MAVLink 2 key; unsigned frames are refused
     ``signing_link_id``         link id written into our signatures
     ``tlog_path``               write every frame sent and received to this .tlog
+    ``udpin_peers``             ``udpin`` only: the hosts (or host:port) it may answer
     ==========================  ==================================================
     """
 
@@ -151,6 +162,7 @@ class LinkSettings:
     signing_key_path: str | None = None
     signing_link_id: int = 0
     tlog_path: str | None = None
+    udpin_peers: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         for name in ("source_system", "vehicle_system"):
@@ -196,9 +208,23 @@ class LinkSettings:
             signing_key_path=t.string("signing_key_path", "") or None,
             signing_link_id=t.integer("signing_link_id", 0, minimum=0, maximum=255),
             tlog_path=t.string("tlog_path", "") or None,
+            udpin_peers=_udpin_peers(t),
         )
         t.finish()
         return s
+
+
+def _udpin_peers(t: Table) -> tuple[str, ...]:
+    raw = t.raw("udpin_peers")
+    raw = [] if raw is None else raw
+    if not isinstance(raw, list) or len(raw) > 16:
+        raise t.error("udpin_peers", "must be a list of at most 16 host or host:port strings")
+    peers = []
+    for item in raw:
+        if not isinstance(item, str) or not 0 < len(item) <= 255 or "\x00" in item:
+            raise t.error("udpin_peers", f"not a host or host:port: {item!r}")
+        peers.append(item)
+    return tuple(peers)
 
 
 @dataclass
@@ -212,6 +238,7 @@ class LinkStats:
     bad_frames: int = 0
     unsigned_rejected: int = 0
     foreign_frames: int = 0
+    impostor_frames: int = 0  # the vehicle's system id, another component: dropped
     dropped_writes: int = 0
     transport_opens: int = 0
     transport_losses: int = 0
@@ -265,6 +292,7 @@ class Link:
         self.io_thread = io_thread
         self.transport: Transport = transport or make_transport(settings.endpoint, settings.baud)
         key = load_signing_key(settings.signing_key_path) if settings.signing_key_path else None
+        self._signing_key = key
         # SiK radios inject unsigned RADIO_STATUS frames; ArduPilot accepts those too.
         self.codec = Codec(
             settings.source_system,
@@ -273,6 +301,10 @@ class Link:
             settings.signing_link_id,
             allow_unsigned=frozenset({mavlink2.MAVLINK_MSG_ID_RADIO_STATUS}),
         )
+        if isinstance(self.transport, UdpTransport) and self.transport.listen:
+            self.transport.set_peer_policy(
+                self._proves, settings.udpin_peers, settings.vehicle_timeout_s
+            )
         self._stats = LinkStats()
         self._lock = threading.Lock()  # guards stats, watch, latest, waiters, listeners
         self._tx_lock = threading.Lock()  # one frame at a time on the wire, in seq order
@@ -657,11 +689,11 @@ class Link:
             if msg.get_srcSystem() != self.settings.vehicle_system:
                 self._stats.foreign_frames += 1
                 return
+            if msg.get_srcComponent() != self.settings.vehicle_component:
+                self._stats.impostor_frames += 1
+                return
             msg_type = msg.get_type()
-            if (
-                msg_type == "HEARTBEAT"
-                and msg.get_srcComponent() == self.settings.vehicle_component
-            ):
+            if msg_type == "HEARTBEAT":
                 self._watch.heartbeat = msg
                 self._watch.heartbeat_s = received_s
             self._latest[msg_type] = (msg, received_s)
@@ -675,6 +707,27 @@ class Link:
                 listener(msg, received_s)
             except Exception:  # a faulty consumer must not stop the link
                 log.exception("link listener %r failed on %s", listener, msg.get_type())
+
+    def _proves(self, datagram: bytes) -> bool:
+        """Whether a datagram from a new UDP address proves it is the vehicle: it holds a
+        frame from the vehicle's system and component that a codec like ours accepts (so a
+        valid signature when signing is on). A fresh codec: nothing of the link's moves."""
+        probe = Codec(
+            self.settings.source_system,
+            self.settings.source_component,
+            self._signing_key,
+            self.settings.signing_link_id,
+        )
+        try:
+            msgs = probe.decode(datagram)
+        except Exception:
+            return False
+        return any(
+            m.get_type() != "BAD_DATA"
+            and m.get_srcSystem() == self.settings.vehicle_system
+            and m.get_srcComponent() == self.settings.vehicle_component
+            for m in msgs
+        )
 
     def _update_watch(self) -> None:
         status = self.vehicle()

@@ -21,10 +21,12 @@ from __future__ import annotations
 
 import contextlib
 import errno
+import math
 import os
 import select
 import socket
 import time
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Protocol
 
@@ -147,8 +149,18 @@ class SerialTransport:
 
 
 class UdpTransport:
-    """UDP datagrams. ``listen=True`` binds HOST:PORT and answers the last sender
-    (``udpin``); ``listen=False`` sends to HOST:PORT from an ephemeral port (``udpout``)."""
+    """UDP datagrams. ``listen=True`` binds HOST:PORT and answers its peer (``udpin``);
+    ``listen=False`` sends to HOST:PORT from an ephemeral port (``udpout``).
+
+    ``udpin``'s peer must prove itself (:meth:`set_peer_policy`, which the link sets): with
+    ``allowed`` hosts (``"HOST"`` or ``"HOST:PORT"``) only those are heard at all; a datagram
+    from a new address is taken (and the address becomes the peer) only if ``proves(data)``
+    (the link: a frame from the vehicle that its codec accepts, signed when signing is on),
+    and only while the current peer has been silent for ``hold_s``. Anything else is
+    dropped and counted (``refused_datagrams``): one stray datagram cannot redirect us.
+    Without a policy (a bare transport) the first sender is the peer, and a silent one
+    is replaced by the next sender.
+    """
 
     def __init__(self, host: str, port: int, listen: bool) -> None:
         self.host = host
@@ -156,6 +168,50 @@ class UdpTransport:
         self.listen = listen
         self._sock: socket.socket | None = None
         self._peer: tuple[str, int] | None = None if listen else (host, port)
+        self._proves: Callable[[bytes], bool] | None = None
+        self._allowed: tuple[tuple[str, int | None], ...] = ()
+        self._hold_s = 3.0
+        self._peer_heard_s = -math.inf
+        self.refused_datagrams = 0
+        self.peer_changes = 0
+
+    def set_peer_policy(
+        self, proves: Callable[[bytes], bool], allowed: Sequence[str] = (), hold_s: float = 3.0
+    ) -> None:
+        """How ``udpin`` picks its peer (see the class docstring)."""
+        self._proves = proves
+        self._hold_s = hold_s
+        parsed = []
+        for item in allowed:
+            host, _, port = item.rpartition(":") if ":" in item else (item, "", "")
+            parsed.append((host, int(port)) if port.isdigit() else (item, None))
+        self._allowed = tuple((socket.gethostbyname(h) if h else h, p) for h, p in parsed)
+
+    @property
+    def peer(self) -> tuple[str, int] | None:
+        return self._peer
+
+    def _accept(self, addr: tuple[str, int], data: bytes) -> bool:
+        """udpin: whether a datagram from ``addr`` is heard (and becomes the peer)."""
+        now = time.monotonic()
+        if self._allowed and not any(
+            addr[0] == h and (p is None or addr[1] == p) for h, p in self._allowed
+        ):
+            self.refused_datagrams += 1
+            return False
+        if addr == self._peer:
+            self._peer_heard_s = now
+            return True
+        if self._peer is not None and now - self._peer_heard_s < self._hold_s:
+            self.refused_datagrams += 1  # the peer is alive: nobody takes its place
+            return False
+        if self._proves is not None and not self._allowed and not self._proves(data):
+            self.refused_datagrams += 1
+            return False
+        if self._peer is not None:
+            self.peer_changes += 1
+        self._peer, self._peer_heard_s = addr, now
+        return True
 
     @property
     def description(self) -> str:
@@ -210,7 +266,8 @@ class UdpTransport:
                     # (yet). The socket is fine; the heartbeat watch reports the silence.
                     break
                 if self.listen:
-                    self._peer = (addr[0], int(addr[1]))
+                    if not self._accept((addr[0], int(addr[1])), data):
+                        continue
                 elif (addr[0], int(addr[1])) != self._peer:
                     continue  # udpout talks to one peer only
                 chunks.append(data)

@@ -450,8 +450,9 @@ class MpcSolver:
             vals = (o.x_m, o.y_m, o.vx_m_s, o.vy_m_s, o.clearance_m)
             if not all(math.isfinite(v) for v in vals) or o.clearance_m < 0:
                 problems.append(f"obstacle {i} is not finite or has negative clearance")
-        if problems:
-            return self._fallback(elapsed_s, "invalid input: " + "; ".join(problems), t0, -1, 0)
+        if problems:  # non-finite input is neutral, never a replay (README, issue 13)
+            why = "invalid input: " + "; ".join(problems)
+            return self._fallback(elapsed_s, why, t0, -1, 0, replay=False)
 
         p = self._pack(x, ref, obstacles, u_prev, cur)
         answer = self._fast_step(x, p, elapsed_s)
@@ -573,12 +574,14 @@ class MpcSolver:
             backend=backend,
         )
 
-    def _fallback(self, elapsed_s: float, reason: str, t0: float, rc: int, attempts: int) -> Plan:
+    def _fallback(
+        self, elapsed_s: float, reason: str, t0: float, rc: int, attempts: int, replay: bool = True
+    ) -> Plan:
         n, dt = self.steps, self.step_s
         lg = self._last_good
         if lg is not None:
             lg.age_s += elapsed_s
-        if lg is not None and lg.age_s < n * dt:
+        if replay and lg is not None and lg.age_s < n * dt:
             X, U, _ = self._split(lg.w)
             k = min(n - 1, int(lg.age_s // dt))
             thrust = np.clip(U[k], *self.profile.thrust_limits_n)

@@ -227,6 +227,9 @@ class SafetyConfig:
     min_separation_m: float = DEFAULT_MIN_SEPARATION_M
     max_telemetry_age_s: float = 0.3
     ais_max_age_s: float = 10.0
+    #: After the last solved plan, how long a decaying replay of it may be sent (solver
+    #: fallback, overrunning step) before neutral (issue 13 item 2).
+    fallback_horizon_s: float = 1.0
 
 
 @dataclass(frozen=True)
@@ -554,6 +557,9 @@ def _safety(t: Table) -> SafetyConfig:
             "max_telemetry_age_s", d.max_telemetry_age_s, positive=True, maximum=5.0
         ),
         ais_max_age_s=t.number("ais_max_age_s", d.ais_max_age_s, positive=True, maximum=600.0),
+        fallback_horizon_s=t.number(
+            "fallback_horizon_s", d.fallback_horizon_s, positive=True, maximum=3.0
+        ),
     )
     t.finish()
     return s

@@ -95,6 +95,7 @@ from seadrone.runtime.service.config import RuntimeConfig
 from seadrone.runtime.service.feeds import CurrentFeed, MissionFeed, Traffic
 from seadrone.runtime.service.log import emit, jsonable, percentiles_ms, structured_logging
 from seadrone.runtime.service.notifier import ServiceNotifier
+from seadrone.runtime.service.sender import CommandSender, decay
 from seadrone.runtime.service.session import VehicleSession
 
 log = logging.getLogger(__name__)
@@ -180,6 +181,13 @@ class ControlLoop:
         self.position_filter = self.plausibility.position_filter
         self.current = CurrentFeed(config.current, config.vehicle.profile)
         self.period_s = config.controller.control_period_s
+        self.fallback_horizon_s = config.safety.fallback_horizon_s
+        # Every override goes out through the sender, which also refreshes it at the period
+        # while a step overruns (runtime/service/sender.py).
+        self.sender = CommandSender(
+            self.commander, link, self.clock, self.period_s, self.fallback_horizon_s
+        )
+        self._solved_s = -math.inf  # when the last solved plan was computed
         self.stats = LoopStats()
         self.controller: Controller | None = None
         self.route: Route | None = None
@@ -205,8 +213,11 @@ class ControlLoop:
             self._t0_s = clock.now_s()
             self._grid_s, self._k = self._t0_s, 0
             self.notifier.ready(f"running at {1.0 / period:g} Hz")
-        else:  # called again: go on at the next grid point in the future
-            self._k = max(self._k, int(math.floor((clock.now_s() - self._grid_s) / period)) + 1)
+        else:  # called again: go on at the latest grid point that is due (at once, late by
+            # less than a period; skipping it would leave a period without a step)
+            due = int(math.floor((clock.now_s() - self._grid_s) / period + 1e-9))
+            self._k = max(self._k, due)
+        self.sender.start()
         grid_s, k = self._grid_s, self._k
         while not stop.is_set():
             release_s = grid_s + k * period
@@ -322,6 +333,9 @@ class ControlLoop:
             return NeutralReason.LINK_LOST, f"no heartbeat for {vehicle.heartbeat_age_s:.1f} s"
         if not self.session.ready.is_set():
             return NeutralReason.VEHICLE_SETUP, "vehicle set-up in progress"
+        unsafe = self.session.unsafe
+        if unsafe is not None:
+            return NeutralReason.UNSAFE_PARAMS, unsafe
         if not vehicle.armed:
             return NeutralReason.DISARMED, "vehicle disarmed"
         if vehicle.custom_mode != self.config.vehicle.custom_mode:
@@ -383,16 +397,39 @@ class ControlLoop:
             solve_ms=round(plan.solve_ms, 3),
             vessels=len(vessels),
         )
+        thrust_n = plan.thrust_n
+        computed_s = self.clock.now_s() - now_s  # > 0 only when the step itself overran
+        if plan.ok:
+            self._solved_s = now_s
+            self.sender.hold(plan.thrusts_n, self.solver.step_s, now_s)
+        elif plan.status == SolverStatus.FALLBACK_SHIFTED:
+            # The solver's shifted replay, bounded and decaying: at most the fallback horizon
+            # after the last solved plan (the solver itself would replay its whole horizon).
+            thrust_n = plan.thrust_n * decay(now_s - self._solved_s, self.fallback_horizon_s)
         if plan.status == SolverStatus.FALLBACK_NEUTRAL:
             pwm = self._send_neutral(NeutralReason.SOLVER_FAILURE, plan.reason, record)
-        else:
-            pwm = self.commander.send_thrust(
-                float(plan.thrust_n[0]), float(plan.thrust_n[1]), gate=vehicle
+        elif plan.status == SolverStatus.FALLBACK_SHIFTED and now_s - self._solved_s >= (
+            self.fallback_horizon_s
+        ):
+            pwm = self._send_neutral(
+                NeutralReason.SOLVER_FAILURE,
+                f"{plan.reason}; no solved plan for {now_s - self._solved_s:.2f} s "
+                f"(fallback horizon {self.fallback_horizon_s:g} s)",
+                record,
             )
+        elif computed_s >= self.fallback_horizon_s:
+            pwm = self._send_neutral(
+                NeutralReason.STEP_OVERRUN,
+                f"the step took {computed_s:.2f} s (fallback horizon "
+                f"{self.fallback_horizon_s:g} s): its plan is for a boat that has moved",
+                record,
+            )
+        else:
+            pwm = self.sender.send_thrust(float(thrust_n[0]), float(thrust_n[1]), gate=vehicle)
             self._note_neutral(pwm.reason, pwm.detail)
-            record["thrust_n"] = [round(float(v), 2) for v in plan.thrust_n]
+            record["thrust_n"] = [round(float(v), 2) for v in thrust_n]
             if not pwm.neutral:
-                self.current.applied(plan.thrust_n)
+                self.current.applied(thrust_n)
         sent_s = self.clock.now_s()
         # The command is out: the real-time-iteration backend linearises for the next step
         # now, off the latency path (a no-op for the other backends).
@@ -558,7 +595,7 @@ class ControlLoop:
     def _send_neutral(
         self, reason: NeutralReason, detail: str, record: dict[str, Any]
     ) -> GuardedPwm:
-        pwm = self.commander.send_neutral(reason)
+        pwm = self.sender.send_neutral(reason)
         self.current.applied((0.0, 0.0))
         self._note_neutral(reason, detail)
         record.update(neutral=reason, detail=detail, pwm_us=[pwm.port_us, pwm.starboard_us])
@@ -616,6 +653,7 @@ class ControlLoop:
         """Neutral thrust, then hand channels 1 and 3 back to the radio; both logged."""
         self.notifier.stopping(reason)
         sent_neutral = released = False
+        self.sender.stop()  # nothing may follow the neutral and the release
         try:
             self.commander.send_neutral(NeutralReason.SHUTDOWN)
             sent_neutral = True
@@ -678,7 +716,12 @@ class ControlLoop:
             "step_errors": s.step_errors,
             "neutral_steps": dict(s.neutral_steps),
             "link_down_steps": s.link_down_steps,
+            "override_refreshes": self.sender.refreshes,
+            "overrun_replays": self.sender.replays,
+            "overrun_neutrals": self.sender.overrun_neutrals,
             "vehicle_setups": self.session.setups,
+            "vehicle_reboots": self.session.reboots,
+            "param_checks": self.session.param_checks,
             "mission": self._mission_summary(),
             "current": self.current.summary(),
             "implausible": self.plausibility.summary(),
@@ -689,6 +732,8 @@ class ControlLoop:
                 "frames_received": ls.frames_received,
                 "frames_sent": ls.frames_sent,
                 "bad_frames": ls.bad_frames,
+                "foreign_frames": ls.foreign_frames,
+                "impostor_frames": ls.impostor_frames,
                 "dropped_writes": ls.dropped_writes,
             },
         }
