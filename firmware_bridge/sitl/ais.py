@@ -31,11 +31,20 @@ TURNING_S = 30.0
 
 
 class AisVessel(Protocol):
-    x_m: float
-    y_m: float
-    radius_m: float
-    mmsi: int
-    name: str
+    @property
+    def x_m(self) -> float: ...
+
+    @property
+    def y_m(self) -> float: ...
+
+    @property
+    def radius_m(self) -> float: ...
+
+    @property
+    def mmsi(self) -> int: ...
+
+    @property
+    def name(self) -> str: ...
 
     def position_at(self, time_s: float) -> tuple[float, float]: ...
 

@@ -10,8 +10,15 @@ allowed), 1 when a check failed, 2 on a bad config (file, key, reason)::
                       line did carry (nothing, bytes without frames, unsigned or foreign frames)
     vehicle type      MAV_TYPE_SURFACE_BOAT or MAV_TYPE_GROUND_ROVER, autopilot ArduPilot
     <PARAMETER>       one line per vehicle parameter the runtime relies on (read only, never
-                      set): RC_OVERRIDE_TIME, SYSID_MYGCS, FS_GCS_ENABLE, PILOT_STEER_TYPE,
-                      SERVO1/3_FUNCTION, RC1/3_DZ
+                      set), from the vehicle check (firmware_bridge/mavlink/vehicle_check.py):
+                      the thrust path (PILOT_STEER_TYPE, ThrottleLeft/Right on some
+                      SERVOn_FUNCTION and those outputs' ranges, MOT_SLEWRATE, MOT_THR_*,
+                      RC1/RC3 calibration against the profile's PWM map), the failsafes
+                      (RC_OVERRIDE_TIME, FS_THR_ENABLE, FS_ACTION, FS_TIMEOUT, FS_GCS_*:
+                      neutral within 1.5 s of the runtime dying, with or without a receiver)
+                      and the GCS id (SYSID_MYGCS, 4.7: MAV_GCS_SYSID)
+    AIS               AIS_TYPE set, and an AIS_VESSEL within 3 s of requesting it (as the
+                      runtime does): a WARN otherwise, the runtime would see no traffic
     solver            the generated library loads and solves the reference problem; the steps
                       that follow must fit the control period
     fast solver       (backend sqp/rti) the fast library loads and answers those steps
@@ -19,9 +26,9 @@ allowed), 1 when a check failed, 2 on a bad config (file, key, reason)::
     disk              >= 100 MB free and writable where the runtime's logs go
 
 The doctor opens the link exactly as the runtime does (same system ids, signing key; no
-``.tlog``), but only listens and reads parameters: it never arms, changes mode, sets a
-parameter or sends an RC override. It refuses to share the serial device with a process that
-already has it open (a running ``seadrone run`` would lose frames to it).
+``.tlog``), but only listens, reads parameters and requests AIS_VESSEL's rate: it never
+arms, changes mode, sets a parameter or sends an RC override. It refuses to share the serial
+device with a process that already has it open (a running ``seadrone run`` would lose frames to it).
 """
 
 from __future__ import annotations
@@ -44,18 +51,16 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from seadrone.exit_codes import ExitCode
-from seadrone.firmware_bridge.mavlink.actuators import PORT_CHANNEL, STARBOARD_CHANNEL
 from seadrone.firmware_bridge.mavlink.ardupilot import (
-    PILOT_STEER_TYPE_TWO_PADDLES,
     RECOMMENDED_ARDUPILOT_PARAMS,
-    SERVO_FUNCTION_THROTTLE_LEFT,
-    SERVO_FUNCTION_THROTTLE_RIGHT,
     VEHICLE_TYPES,
     RoverMode,
 )
 from seadrone.firmware_bridge.mavlink.codec import mavlink2
 from seadrone.firmware_bridge.mavlink.link import Link, LinkError, MessageTimeout, VehicleTimeout
+from seadrone.firmware_bridge.mavlink.telemetry import DEFAULT_MESSAGE_RATES_HZ
 from seadrone.firmware_bridge.mavlink.transport import Endpoint
+from seadrone.firmware_bridge.mavlink.vehicle_check import VehicleCheck, read_and_check
 from seadrone.runtime.control.reference_problem import reference_problem
 from seadrone.runtime.control.solver import (
     DEFAULT_FAST_LIBRARY,
@@ -448,15 +453,6 @@ class Verdict:
     action: str = ""
 
 
-@dataclass(frozen=True)
-class ParameterRule:
-    """A vehicle parameter the runtime relies on and how to judge its value."""
-
-    name: str
-    judge: Callable[[float], Verdict]
-    recommended: bool = False  # set by the runtime with [vehicle] apply_recommended_params
-
-
 def _fmt(v: float) -> str:
     return f"{v:g}"
 
@@ -490,123 +486,98 @@ def judge_override_time(value: float, recommended: float) -> Verdict:
     return Verdict(Status.PASS, f"{_fmt(value)} s (recommended {_fmt(recommended)} s)")
 
 
-def parameter_rules(config: RuntimeConfig) -> tuple[ParameterRule, ...]:
-    """The rules for ``config``'s link (SYSID_MYGCS) and the recommended values."""
-
-    rec = RECOMMENDED_ARDUPILOT_PARAMS
-    ours = config.link.source_system
-
-    def sysid(v: float) -> Verdict:
-        if int(v) == ours:
-            return Verdict(Status.PASS, f"{int(v)} = [link] source_system")
-        return Verdict(
-            Status.FAIL,
-            f"is {_fmt(v)}, the runtime speaks as {ours}: the vehicle ignores its RC overrides",
-            f"set SYSID_MYGCS = {ours} (or [link] source_system = {int(v)} if that is no "
-            "ground station's id)",
-        )
-
-    def fs_gcs(v: float) -> Verdict:
-        want = rec["FS_GCS_ENABLE"]
-        if v >= want:
-            return Verdict(Status.PASS, f"{_fmt(v)} (GCS failsafe on)")
-        return Verdict(
-            Status.FAIL,
-            f"is {_fmt(v)}: no failsafe when the Pi's heartbeat stops",
-            f"set FS_GCS_ENABLE = {_fmt(want)} (HOLD)",
-        )
-
-    def steer(v: float) -> Verdict:
-        want = PILOT_STEER_TYPE_TWO_PADDLES
-        if int(v) == want and v == want:
-            return Verdict(Status.PASS, f"{want} (two paddles: RC1 port, RC3 starboard)")
-        return Verdict(
-            Status.FAIL,
-            f"is {_fmt(v)}: RC{PORT_CHANNEL}/RC{STARBOARD_CHANNEL} are not the two thrusters",
-            f"set PILOT_STEER_TYPE = {want} (two paddles)",
-        )
-
-    def servo(channel: int, want: int, side: str) -> Callable[[float], Verdict]:
-        def judge(v: float) -> Verdict:
-            if v == want:
-                return Verdict(Status.PASS, f"{want} (throttle {side})")
-            return Verdict(
-                Status.FAIL,
-                f"is {_fmt(v)}: servo {channel} does not drive the {side} thruster",
-                f"set SERVO{channel}_FUNCTION = {want} (Throttle{side.capitalize()})",
-            )
-
-        return judge
-
-    def dead_zone(channel: int) -> Callable[[float], Verdict]:
-        key = f"RC{channel}_DZ"
-        want = rec[key]
-
-        def judge(v: float) -> Verdict:
-            if v == want:
-                return Verdict(Status.PASS, f"{_fmt(v)} (no dead band)")
-            return Verdict(
-                Status.WARN,
-                f"is {_fmt(v)} us: small thrust commands around neutral are lost",
-                f"set {key} = {_fmt(want)}",
-            )
-
-        return judge
-
-    return (
-        ParameterRule(
-            "RC_OVERRIDE_TIME",
-            lambda v: judge_override_time(v, rec["RC_OVERRIDE_TIME"]),
-            recommended="RC_OVERRIDE_TIME" in rec,
-        ),
-        ParameterRule("SYSID_MYGCS", sysid),
-        ParameterRule("FS_GCS_ENABLE", fs_gcs, recommended="FS_GCS_ENABLE" in rec),
-        ParameterRule("PILOT_STEER_TYPE", steer),
-        ParameterRule(
-            f"SERVO{PORT_CHANNEL}_FUNCTION",
-            servo(PORT_CHANNEL, SERVO_FUNCTION_THROTTLE_LEFT, "left"),
-        ),
-        ParameterRule(
-            f"SERVO{STARBOARD_CHANNEL}_FUNCTION",
-            servo(STARBOARD_CHANNEL, SERVO_FUNCTION_THROTTLE_RIGHT, "right"),
-        ),
-        ParameterRule(
-            f"RC{PORT_CHANNEL}_DZ",
-            dead_zone(PORT_CHANNEL),
-            recommended=f"RC{PORT_CHANNEL}_DZ" in rec,
-        ),
-        ParameterRule(
-            f"RC{STARBOARD_CHANNEL}_DZ",
-            dead_zone(STARBOARD_CHANNEL),
-            recommended=f"RC{STARBOARD_CHANNEL}_DZ" in rec,
-        ),
-    )
-
-
-def check_parameter(link: Link, rule: ParameterRule, config: RuntimeConfig) -> Check:
-
+def _param_or_none(link: Link, name: str) -> float | None:
     try:
-        value = link.param_get(rule.name)
+        return link.param_get(name)
+    except MessageTimeout:
+        return None
+
+
+def vehicle_check_checks(
+    result: VehicleCheck, config: RuntimeConfig, read_errors: Mapping[str, str] | None = None
+) -> list[Check]:
+    """One doctor line per verdict of the vehicle check (``vehicle_check.py``): the value
+    found, the value needed and why. A failing parameter that the runtime sets itself
+    (``[vehicle] apply_recommended_params = true``) is a warning."""
+    rec = RECOMMENDED_ARDUPILOT_PARAMS
+    checks: list[Check] = []
+    for v in result.verdicts:
+        status = Status(v.severity.value)
+        found = "not answered" if v.found is None else f"is {_fmt(v.found)}"
+        if status is Status.PASS:
+            detail = f"{_fmt(v.found or 0.0)}: {v.why}"
+            checks.append(Check(v.name, status, detail, data={"value": v.found}))
+            continue
+        detail = f"{found}: {v.why}"
+        action = f"set {v.name} = {v.needed}"
+        if v.found is None and read_errors:
+            action = read_errors.get(v.name, action)
+        if status is Status.FAIL and v.name in rec and config.vehicle.apply_recommended_params:
+            status = Status.WARN
+            action = (
+                f"the runtime sets it to {_fmt(rec[v.name])} at each connection "
+                "([vehicle] apply_recommended_params = true)"
+            )
+        checks.append(Check(v.name, status, detail, action, {"value": v.found}))
+    return checks
+
+
+def check_parameters(link: Link, config: RuntimeConfig) -> list[Check]:
+    """Read every parameter the vehicle check needs and judge them (one line each)."""
+    result = read_and_check(
+        lambda n: _param_or_none(link, n), config.vehicle.profile.pwm, config.link.source_system
+    )
+    return vehicle_check_checks(result, config)
+
+
+#: How long the doctor listens for an AIS_VESSEL after requesting it (Rover sends one
+#: vessel per message; an unchanged vessel every 30 s).
+AIS_LISTEN_S = 3.0
+
+
+def check_ais(link: Link, listen_s: float = AIS_LISTEN_S) -> Check:
+    """AIS_TYPE set, and AIS_VESSEL arriving once requested (as the runtime requests it):
+    without either the COLREG layer sees no traffic."""
+    try:
+        ais_type = link.param_get("AIS_TYPE")
     except MessageTimeout:
         return Check(
-            rule.name,
-            Status.FAIL,
-            "no answer to the parameter request",
-            "the vehicle answers no PARAM_REQUEST_READ for it: is this ArduPilot Rover, and "
-            "does the link carry commands both ways?",
+            "AIS",
+            Status.WARN,
+            "AIS_TYPE not answered: this vehicle has no AIS support (the runtime sees no traffic)",
+            "use ArduPilot with AP_AIS and an AIS receiver, or navigate without traffic",
         )
-    except LinkError as e:
-        return Check(rule.name, Status.FAIL, f"cannot be read ({e})", "check the link")
-    verdict = rule.judge(value)
-    status, action = verdict.status, verdict.action
-    if status is not Status.PASS and rule.recommended and config.vehicle.apply_recommended_params:
-        want = RECOMMENDED_ARDUPILOT_PARAMS[rule.name]
-        status = Status.WARN
-        action = (
-            f"the runtime sets it to {_fmt(want)} at each connection "
-            "([vehicle] apply_recommended_params = true)"
+    if ais_type == 0:
+        return Check(
+            "AIS",
+            Status.WARN,
+            "AIS_TYPE is 0: no AIS receiver configured, the runtime will see no traffic and "
+            "the COLREG layer has nothing to avoid",
+            "connect an AIS receiver and set AIS_TYPE = 1 (NMEA) with its SERIALn_PROTOCOL 40",
+            {"AIS_TYPE": ais_type},
         )
-    return Check(rule.name, status, verdict.detail, action, {"value": value})
+    rate = DEFAULT_MESSAGE_RATES_HZ[mavlink2.MAVLINK_MSG_ID_AIS_VESSEL]
+    with contextlib.suppress(LinkError):
+        link.set_message_interval(mavlink2.MAVLINK_MSG_ID_AIS_VESSEL, rate)
+    deadline = time.monotonic() + listen_s
+    while time.monotonic() < deadline:
+        got = link.latest("AIS_VESSEL")
+        if got is not None:
+            return Check(
+                "AIS",
+                Status.PASS,
+                f"AIS_TYPE {_fmt(ais_type)}, AIS_VESSEL received (MMSI {int(got[0].MMSI)})",
+                data={"AIS_TYPE": ais_type},
+            )
+        time.sleep(0.05)
+    return Check(
+        "AIS",
+        Status.WARN,
+        f"AIS_TYPE {_fmt(ais_type)} but no AIS_VESSEL within {listen_s:g} s of requesting it "
+        "(no vessel in range, or the receiver sends nothing)",
+        "check the AIS receiver's serial port (SERIALn_PROTOCOL 40) and antenna",
+        {"AIS_TYPE": ais_type},
+    )
 
 
 def check_vehicle(config: RuntimeConfig, timeout_s: float) -> list[Check]:
@@ -623,10 +594,12 @@ def check_vehicle(config: RuntimeConfig, timeout_s: float) -> list[Check]:
         if hb.status is not Status.PASS:
             return checks
         checks.append(check_vehicle_type(link.vehicle()))
-        for rule in parameter_rules(config):
-            t1 = time.monotonic()
-            c = check_parameter(link, rule, config)
-            checks.append(replace(c, elapsed_s=time.monotonic() - t1))
+        t1 = time.monotonic()
+        params = check_parameters(link, config)
+        if params:  # the reads' time on the first parameter line
+            params[0] = replace(params[0], elapsed_s=time.monotonic() - t1)
+        checks += params
+        checks.append(_timed(lambda: check_ais(link)))
     finally:
         link.close()
     return checks
@@ -1015,7 +988,6 @@ __all__ = [
     "Check",
     "DoctorOptions",
     "DoctorReport",
-    "ParameterRule",
     "Status",
     "check_clock",
     "check_disk",
@@ -1023,7 +995,9 @@ __all__ = [
     "check_solver",
     "check_vehicle",
     "judge_override_time",
-    "parameter_rules",
+    "check_ais",
+    "check_parameters",
+    "vehicle_check_checks",
     "reference_problem",
     "run_doctor",
 ]

@@ -42,15 +42,21 @@ pytestmark = pytest.mark.hil
 REPO = Path(__file__).resolve().parents[2]
 
 HEARTBEAT_TIMEOUT_S = 3.0  # the stub's heartbeat is 1 Hz
+SPEED_IRRELEVANT_PERIOD_S = 1.0  # the longest [controller] control_period_s allowed
+#: The vehicle check's lines (vehicle_check.py) for a boat set up as recommended.
 PARAMETERS = (
     "RC_OVERRIDE_TIME",
     "SYSID_MYGCS",
     "FS_GCS_ENABLE",
+    "FS_THR_ENABLE",
+    "FS_ACTION",
+    "FS_TIMEOUT",
     "PILOT_STEER_TYPE",
     "SERVO1_FUNCTION",
     "SERVO3_FUNCTION",
-    "RC1_DZ",
-    "RC3_DZ",
+    "MOT_SLEWRATE",
+    *(f"RC{n}_{k}" for n in (1, 3) for k in ("MIN", "TRIM", "MAX", "DZ", "REVERSED")),
+    *(f"SERVO{n}_{k}" for n in (1, 3) for k in ("MIN", "TRIM", "MAX", "REVERSED")),
 )
 
 
@@ -63,6 +69,12 @@ def write_config(tmp_path: Path, endpoint: str, **tables: Mapping[str, Any]) -> 
         "origin": {"latitude_deg": 63.4389, "longitude_deg": 10.3995},
         "mission": {"goal": {"x": 30.0, "y": 40.0}},
         "log": {"path": str(tmp_path / "log" / "run.jsonl")},
+        # The solver check's budget is the control period. A test must not assert wall-clock
+        # speed (a loaded machine once gave a 276 ms median against 100 ms): the longest
+        # period the config allows makes the budget irrelevant here, while the doctor does
+        # on a Pi exactly what it does (speed is `make bench`'s; the verdict's logic is
+        # asserted with synthetic times in test_the_solver_timing_verdict_*).
+        "controller": {"control_period_s": SPEED_IRRELEVANT_PERIOD_S},
     }
     for name, table in tables.items():
         data[name] = {**data.get(name, {}), **table}
@@ -129,7 +141,8 @@ def test_every_check_passes_against_the_stub_set_up_as_recommended(tmp_path, cap
     # the solve time depends on the machine's load: over the period is a WARN, not a FAIL
     assert checks["solver"]["status"] in ("PASS", "WARN"), checks["solver"]
     assert checks["solver"]["data"]["cold_status"] == "solved"
-    assert checks["solver"]["data"]["budget_ms"] == pytest.approx(100.0)
+    assert checks["solver"]["data"]["budget_ms"] == pytest.approx(SPEED_IRRELEVANT_PERIOD_S * 1e3)
+    assert len(checks["solver"]["data"]["steps_ms"]) >= 1
     assert "vehicle type" in lines[3] and "ArduPilot boat" in lines[3]
     # one printed line per check, each starting with its status, then the verdict
     assert len(lines) == len(report["checks"]) + 2
@@ -157,7 +170,9 @@ def test_a_wrong_parameter_fails_its_own_line(tmp_path, capsys, param, value, wo
     assert checks[param]["status"] == "FAIL" and checks[param]["data"]["value"] == value
     line = line_of(lines, param)
     assert line.startswith("FAIL") and words in line, line
-    others = [p for p in PARAMETERS if p != param]
+    # The other lines pass (SERVO1's range is not read once SERVO1 is no thruster).
+    others = [p for p in PARAMETERS if p != param and p in checks]
+    assert len(others) >= len(PARAMETERS) - 5
     assert all(checks[p]["status"] == "PASS" for p in others), lines
     assert lines[-1].startswith("NOT ready")
 
@@ -326,3 +341,29 @@ def test_disk_checks_free_space_and_writability(tmp_path):
     if ro.status is Status.PASS:
         pytest.skip("running as root: every directory is writable")
     assert ro.status is Status.FAIL and "not writable" in ro.detail
+
+
+def _plan(solve_ms: float, ok: bool = True) -> Any:
+    from types import SimpleNamespace
+
+    return SimpleNamespace(solve_ms=solve_ms, ok=ok, reason="" if ok else "injected")
+
+
+@pytest.mark.parametrize(
+    ("step_ms", "status"), [((5.0, 6.0, 7.0), "PASS"), ((150.0, 160.0, 170.0), "FAIL")]
+)
+def test_the_solver_timing_verdict_is_the_median_against_the_period(step_ms, status):
+    """The doctor's speed rule on a real Pi, with synthetic times (no wall clock)."""
+    from seadrone.runtime.service.doctor import _timing_check
+
+    c = _timing_check("solver", "cold 5 ms", [_plan(ms) for ms in step_ms], 100.0, {}, 0.1)
+    assert c.status.value == status, c
+    if status == "FAIL":
+        assert "too slow" in c.action
+
+
+def test_the_solver_timing_verdict_fails_unsolved_steps_whatever_their_speed():
+    from seadrone.runtime.service.doctor import _timing_check
+
+    c = _timing_check("solver", "cold", [_plan(1.0), _plan(1.0, ok=False)], 100.0, {}, 0.1)
+    assert c.status.value == "FAIL" and "not solved" in c.detail
