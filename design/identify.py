@@ -37,7 +37,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Protocol
 
@@ -116,6 +116,8 @@ class IdentifyOptions:
     #: Parameters held at the base value (the gain: see the module docstring).
     fix: tuple[str, ...] = ("thrust_gain",)
     identifiable_rel: float = 0.3
+    #: Free parameters this correlated move together: only their ratios are identified.
+    collinear_corr: float = 0.99
     max_iter: int = 300
     passes: int = 2
 
@@ -148,6 +150,8 @@ class FitResult:
     correlation: np.ndarray
     free_names: list[str]
     logs: list[str] = field(default_factory=list)
+    #: "a/b" -> (value, 95 % half-width) for parameters identified only as ratios.
+    ratios: dict[str, tuple[float, float]] = field(default_factory=dict)
 
     def value(self, name: str) -> float:
         return self.estimates[name].value
@@ -282,6 +286,7 @@ def _base_values(base: VesselProfile) -> np.ndarray:
     )
 
 
+_TRACE = False
 _CH_SIGMA = {"x": 0, "y": 0, "ve": 1, "vn": 1, "yaw": 2, "r": 3}
 #: Scale of each state's continuity defect in the merit function, in noise scales.
 _DEFECT_SIGMA_INDEX = (0, 0, 2, 1, 1, 3)
@@ -491,7 +496,11 @@ def identify(
             rel = (merit - new_merit) / max(merit, 1e-12)
             p, states, lins, merit = p_new, new_states, new_lins, new_merit
             lam = max(lam / 3.0, 1e-7)
-            if rel < 1e-10 and step < 1e-7:
+            if _TRACE:
+                print(
+                    f"it {iterations} merit {merit:.6g} rel {rel:.2e} step {step:.2e} lam {lam:.1e}"
+                )
+            if rel < 1e-9 and step < 1e-4:
                 status = "converged"
                 break
         if pass_no < opt.passes - 1:
@@ -516,8 +525,8 @@ def identify(
         value = float(p[i] * scale[i])
         if i in free:
             ci = 1.96 * float(std[free.index(i)]) * scale[i]
-            ident = ci <= opt.identifiable_rel * max(abs(value), 1e-9)
-            at_bound = p[i] <= lo[i] + 1e-6 or p[i] >= hi[i] - 1e-6
+            ident = bool(ci <= opt.identifiable_rel * max(abs(value), 1e-9))
+            at_bound = bool(p[i] <= lo[i] + 1e-6 or p[i] >= hi[i] - 1e-6)
             note = "at its bound" if at_bound else ""
             if not ident:
                 note = (note + "; " if note else "") + "not identifiable from these logs"
@@ -534,6 +543,9 @@ def identify(
         cc = cov_all[ci0 : ci0 + 2, ci0 : ci0 + 2]
         cur_ci[st.grid.name] = 1.96 * math.sqrt(max(float(np.max(np.linalg.eigvalsh(cc))), 0.0))
     sd = np.sqrt(np.maximum(np.diag(cov), 1e-300))
+    corr = cov / np.outer(sd, sd)
+    free_names = [PARAMETER_NAMES[i] for i in free]
+    ratios = _ratio_groups(estimates, free_names, cov, scale[free], corr, opt.collinear_corr)
     return FitResult(
         estimates,
         currents,
@@ -543,10 +555,53 @@ def identify(
         iterations,
         status,
         _channel_rms(e_fin, grids, sigma),
-        cov / np.outer(sd, sd),
-        [PARAMETER_NAMES[i] for i in free],
+        corr,
+        free_names,
         names,
+        ratios,
     )
+
+
+def _ratio_groups(
+    estimates: dict[str, Estimate],
+    free_names: list[str],
+    cov: np.ndarray,
+    scale: np.ndarray,
+    corr: np.ndarray,
+    threshold: float,
+) -> dict[str, tuple[float, float]]:
+    """Parameters whose estimates are correlated beyond ``threshold`` move together (the
+    yaw equation's scale, when the Munk moment is too weak a lever): each is marked not
+    identifiable by itself and reported as a ratio to the group's reference (the thruster
+    arm when it is in the group, a length one can measure), with a delta-method interval."""
+    n = len(free_names)
+    seen: set[int] = set()
+    out: dict[str, tuple[float, float]] = {}
+    for i in range(n):
+        if i in seen:
+            continue
+        group = [j for j in range(n) if abs(corr[i, j]) >= threshold]
+        if len(group) < 2:
+            continue
+        seen.update(group)
+        names = [free_names[j] for j in group]
+        ref = names.index("arm_m") if "arm_m" in names else 0
+        r = group[ref]
+        vr = estimates[free_names[r]].value
+        for j in group:
+            e = estimates[free_names[j]]
+            e.identifiable = False
+            others = ", ".join(free_names[k] for k in group if k != j)
+            e.note = (e.note + "; " if e.note else "") + f"moves with {others}: only ratios"
+            if j == r:
+                continue
+            vj = e.value
+            # var(log a - log b) from the scaled covariance (theta = p * scale).
+            la, lb = scale[j] / vj, scale[r] / vr
+            var = la * la * cov[j, j] + lb * lb * cov[r, r] - 2 * la * lb * cov[j, r]
+            q = vj / vr
+            out[f"{free_names[j]}/{free_names[r]}"] = (q, 1.96 * abs(q) * math.sqrt(max(var, 0.0)))
+    return out
 
 
 def _channel_slices(grids: Sequence[_Grid]) -> dict[str, list[slice]]:
@@ -673,6 +728,73 @@ def _measured_on(lg: IdentLog, tg: np.ndarray) -> dict[str, np.ndarray]:
     }
 
 
+def report_lines(fit: FitResult, truth: Mapping[str, float] | None = None) -> list[str]:
+    """The fit as a table: value, 95 % interval, base, [truth and error], notes."""
+    head = f"{'parameter':26s} {'value':>10s} {'+-95%':>9s} {'base':>9s}"
+    if truth is not None:
+        head += f" {'truth':>9s} {'error':>7s}"
+    lines = [head]
+    for name, e in fit.estimates.items():
+        ci = "fixed" if e.fixed else f"{e.ci95:.3g}"
+        row = f"{name:26s} {e.value:10.4g} {ci:>9s} {e.base:9.4g}"
+        if truth is not None and name in truth:
+            t = truth[name]
+            err = f"{100 * (e.value / t - 1):+.1f}%" if t else "n/a"
+            row += f" {t:9.4g} {err:>7s}"
+        mark = "" if e.identifiable or e.fixed else "  NOT IDENTIFIABLE"
+        lines.append(row + mark + (f"  ({e.note})" if e.note else ""))
+    for key, (q, ci) in fit.ratios.items():
+        row = f"{key:26s} {q:10.4g} {ci:9.3g} {'':9s}"
+        if truth is not None:
+            a, b = key.split("/")
+            if a in truth and b in truth and truth[b]:
+                t = truth[a] / truth[b]
+                row += f" {t:9.4g} {100 * (q / t - 1):+6.1f}%"
+        lines.append(row + "  (ratio: identified)")
+    for log, (ce, cn) in fit.currents_enu_m_s.items():
+        lines.append(
+            f"current {log}: east {ce:+.3f} north {cn:+.3f} m/s "
+            f"(speed {math.hypot(ce, cn):.3f} +- {fit.current_ci95_m_s[log]:.3f})"
+        )
+    s = fit.sigma
+    lines.append(
+        f"noise scales: position {s[0]:.3g} m, velocity {s[1]:.3g} m/s, "
+        f"yaw {math.degrees(s[2]):.3g} deg, yaw rate {math.degrees(s[3]):.3g} deg/s; "
+        f"{fit.iterations} iterations, {fit.status}"
+    )
+    return lines
+
+
+def fit_summary(fit: FitResult, validations: Sequence[Validation] = ()) -> dict[str, object]:
+    """JSON-ready: estimates, ratios, currents, noise scales, validation NRMSE."""
+
+    def num(v: float) -> float | None:
+        return round(v, 6) if math.isfinite(v) else None
+
+    return {
+        "logs": fit.logs,
+        "estimates": {
+            n: {
+                "value": num(e.value),
+                "ci95": num(e.ci95),
+                "base": num(e.base),
+                "fixed": e.fixed,
+                "identifiable": e.identifiable,
+                "note": e.note,
+            }
+            for n, e in fit.estimates.items()
+        },
+        "ratios": {k: {"value": num(q), "ci95": num(c)} for k, (q, c) in fit.ratios.items()},
+        "currents_enu_m_s": {k: [num(v[0]), num(v[1])] for k, v in fit.currents_enu_m_s.items()},
+        "current_ci95_m_s": {k: num(v) for k, v in fit.current_ci95_m_s.items()},
+        "sigma": list(fit.sigma),
+        "residual_rms": {k: num(v) for k, v in fit.residual_rms.items()},
+        "iterations": fit.iterations,
+        "status": fit.status,
+        "validation": {v.name: {k: num(x) for k, x in v.nrmse.items()} for v in validations},
+    }
+
+
 __all__ = [
     "PARAMETER_NAMES",
     "Estimate",
@@ -681,7 +803,9 @@ __all__ = [
     "IdentifyError",
     "IdentifyOptions",
     "Validation",
+    "fit_summary",
     "fitted_profile",
     "identify",
+    "report_lines",
     "validate",
 ]

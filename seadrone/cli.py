@@ -408,6 +408,146 @@ def cmd_imazu(args: argparse.Namespace) -> int:
     return ExitCode.FAILED if bad else ExitCode.OK
 
 
+MANOEUVRE_KINDS = ("speed-steps", "turning-circle", "zigzag-10", "zigzag-20", "spin", "prbs")
+
+
+def _add_identification(sub: Any) -> None:
+    m = sub.add_parser(
+        "manoeuvre", help="an identification manoeuvre on the boat (open-loop thrust programme)"
+    )
+    m.add_argument("kind", choices=MANOEUVRE_KINDS)
+    m.add_argument("--config", required=True, help="runtime config TOML (+ optional [manoeuvre])")
+    m.add_argument(
+        "--sim-arm",
+        action="store_true",
+        help="SIMULATION ONLY: switch the vehicle to MANUAL and arm it on every connection",
+    )
+    m.add_argument("--summary", help="write the manoeuvre's summary JSON here at exit")
+    m.set_defaults(func=cmd_manoeuvre)
+
+    i = sub.add_parser("identify", help="fit a vessel profile to manoeuvre logs (needs casadi)")
+    i.add_argument("logs", nargs="+", metavar="LOG", help="step logs (JSON lines) or .tlog files")
+    i.add_argument("--profile", default="wamv", help="base profile: name or TOML (default wamv)")
+    i.add_argument("--out", required=True, help="write the fitted profile TOML here")
+    i.add_argument("--name", help="the fitted profile's name (default: --out's stem)")
+    i.add_argument(
+        "--validate", nargs="+", default=[], metavar="LOG", help="held-out logs: NRMSE per state"
+    )
+    i.add_argument(
+        "--fix",
+        action="append",
+        default=[],
+        metavar="PARAM",
+        help="hold a parameter at the base profile's value (e.g. a measured arm_m); repeatable",
+    )
+    i.add_argument(
+        "--free-gain", action="store_true", help="also fit the thrust gain (needs a fixed mass)"
+    )
+    i.add_argument("--plot-dir", help="a prediction-vs-measured PNG per validation log")
+    i.add_argument("--json", help="write the estimates, intervals and NRMSE here")
+    i.set_defaults(func=cmd_identify)
+
+    pr = sub.add_parser(
+        "identify-proof",
+        help="issue 16's evidence: manoeuvres in lockstep HIL on a hidden perturbed boat, fit, "
+        "closed loop (needs casadi; minutes)",
+    )
+    pr.add_argument("--out", default="out/identify-proof", help="logs, profiles, proof.json")
+    pr.add_argument("--seed", type=int, default=16, help="the hidden boat's seed (default 16)")
+    pr.add_argument("--no-closed-loop", action="store_true", help="skip the lawn-mower check")
+    pr.set_defaults(func=cmd_identify_proof)
+
+
+def cmd_manoeuvre(args: argparse.Namespace) -> int:
+    """0: the programme completed; 1: aborted (envelope, link, mode, signal) or not started;
+    2: bad config."""
+    from seadrone.runtime.service.manoeuvre import load_manoeuvre_config, run_manoeuvre
+
+    config, settings = load_manoeuvre_config(args.config)
+    code, result = run_manoeuvre(config, args.kind, settings, args.sim_arm, args.summary)
+    print(
+        f"manoeuvre {args.kind}: {result.outcome} ({result.reason}); {result.duration_s:.1f} s, "
+        f"max {result.max_radius_m:.1f} m from the start; log {config.log.path or '-'}, "
+        f"tlog {config.link.tlog_path or '-'}"
+    )
+    return code
+
+
+def cmd_identify(args: argparse.Namespace) -> int:
+    """0: fitted and written; 2: a bad log, profile or parameter name; 4: no casadi."""
+    from seadrone.design.identify import (
+        PARAMETER_NAMES,
+        IdentifyError,
+        IdentifyOptions,
+        fit_summary,
+        fitted_profile,
+        identify,
+        report_lines,
+        validate,
+    )
+    from seadrone.firmware_bridge.mavlink.flight_log import FlightLogError, read_flight_log
+    from seadrone.firmware_bridge.vessel.profile import load_profile
+    from seadrone.firmware_bridge.vessel.profile_writer import write_profile
+    from seadrone.firmware_bridge.vessel.settings import write_json_atomic
+
+    base = load_profile(args.profile)
+    fix = [*args.fix] + ([] if args.free_gain else ["thrust_gain"])
+    bad = [f for f in fix if f not in PARAMETER_NAMES]
+    if bad:
+        print(
+            f"identify: unknown parameter {bad[0]!r} (have: {', '.join(PARAMETER_NAMES)})",
+            file=sys.stderr,
+        )
+        return ExitCode.BAD_INPUT
+    try:
+        logs = [read_flight_log(p, base) for p in args.logs]
+        held_out = [read_flight_log(p, base) for p in args.validate]
+        opt = IdentifyOptions(fix=tuple(dict.fromkeys(fix)))
+        fit = identify(logs, base, opt)
+        validations = validate(fit, held_out, opt)
+    except (FlightLogError, IdentifyError) as e:
+        print(f"identify: {e}", file=sys.stderr)
+        return ExitCode.BAD_INPUT
+    print("\n".join(report_lines(fit)))
+    for v in validations:
+        print(
+            f"validation {v.name}: NRMSE "
+            + " ".join(f"{k} {100 * x:.1f}%" for k, x in v.nrmse.items())
+        )
+    name = args.name or Path(args.out).stem
+    profile = fitted_profile(base, fit, name)
+    write_profile(
+        args.out,
+        profile,
+        [
+            f"Fitted by `seadrone identify` on base profile {base.name!r} from:",
+            *[f"  {p}" for p in args.logs],
+            "Parameters not identifiable from these logs are marked in the fit report",
+            "(seadrone identify --json); thrust curve, limits, PWM map and hull are the base's.",
+        ],
+    )
+    print(f"wrote {args.out}")
+    if args.json:
+        write_json_atomic(args.json, fit_summary(fit, validations))
+    if args.plot_dir and validations:
+        from seadrone.runtime.evaluation.identify_plot import PlotUnavailable, plot_validation
+
+        try:
+            for v in validations:
+                out = Path(args.plot_dir) / f"{v.name}.png"
+                plot_validation(v.name, v.t_s, v.measured, v.predicted, v.nrmse, out)
+                print(f"wrote {out}")
+        except PlotUnavailable as e:
+            print(f"identify: {e}", file=sys.stderr)
+    return ExitCode.OK
+
+
+def cmd_identify_proof(args: argparse.Namespace) -> int:
+    from seadrone.design.identify_proof import main as proof_main
+
+    return proof_main(args.out, args.seed, not args.no_closed_loop)
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="seadrone", description=__doc__.splitlines()[0])
     sub = ap.add_subparsers(dest="command", required=True)
@@ -522,6 +662,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_doctor(sub)
     _add_montecarlo(sub)
     _add_imazu(sub)
+    _add_identification(sub)
     return ap
 
 

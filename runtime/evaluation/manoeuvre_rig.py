@@ -19,6 +19,7 @@ import dataclasses
 import logging
 import math
 import threading
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -117,8 +118,12 @@ def fly_manoeuvre(
     log_path: str | Path | None = None,
     tlog_path: str | Path | None = None,
     solver: MpcSolver | None = None,
+    on_step: Callable[[LockstepRig], None] | None = None,
+    stop: threading.Event | None = None,
 ) -> ManoeuvreResult:
-    """One manoeuvre in lockstep (module docstring); the runtime knows only ``vessel_spec``."""
+    """One manoeuvre in lockstep (module docstring); the runtime knows only ``vessel_spec``.
+    ``on_step(rig)`` runs after every physics step (tests script faults with it); ``stop``
+    stands for SIGINT."""
     config = manoeuvre_runtime_config(vessel_spec, kind)
     rig = LockstepRig(
         config,
@@ -137,12 +142,14 @@ def fly_manoeuvre(
         settings or ManoeuvreSettings(),
         clock=rig.clock,
     )
+    if on_step is not None:
+        rig.hooks.append(lambda: on_step(rig))
     rig.start()
     tlog = SimTimeTlog(tlog_path, rig.clock) if tlog_path else None
     if tlog is not None:
         rig.link._tlog = tlog  # the link writes every frame sent and received through it
     try:
-        runner.run(threading.Event())
+        runner.run(stop or threading.Event(), lambda: "SIGINT")
         runner.shutdown()
     finally:
         rig.stop("manoeuvre done")
