@@ -196,6 +196,13 @@ grep -q 'READY=1|STATUS=deploy-test' "$T/notify.out" && grep -q '^WATCHDOG=1$' "
   die "notify socket received: $(cat "$T/notify.out")"
 ok "sd_notify as seadrone: $(tail -3 "$T/notify.out" | tr '\n' ' ')"
 
+# The signing key made at deploy (issue 13 item 3): 32 bytes, root:seadrone 0640, the
+# passphrase root-only; the example config (signing on) uses it, and so does the stub below.
+[ "$(stat -c '%s %a %U:%G' /etc/seadrone/mavlink.key)" = "32 640 root:seadrone" ] ||
+  die "signing key: $(stat -c '%s %a %U:%G' /etc/seadrone/mavlink.key 2>&1)"
+[ "$(stat -c '%a %U' /etc/seadrone/mavlink.passphrase)" = "600 root" ] || die "signing passphrase permissions"
+ok "signing key /etc/seadrone/mavlink.key (32 bytes, root:seadrone 0640), passphrase root-only"
+
 # The deployed runtime's MAVLink link against the SITL stub (both from the deployed venv).
 stub_port=$(free_port)
 setsid bash -c "cd /var/lib/seadrone && exec runuser -u seadrone -- env -i PATH=/usr/bin:/bin \
@@ -227,7 +234,7 @@ if as_service "$V/bin/seadrone" run --help >/dev/null 2>&1; then
   say "3b. seadrone run (ExecStart + --sim-arm) against 'seadrone sitl' on udp 127.0.0.1:$stub_port, as systemd would start it"
   if python3 "$repo/deploy/loop_probe.py" --user seadrone --cwd /var/lib/seadrone \
     --env SEADRONE_SOLVER_LIB=/opt/seadrone/lib/libseadrone_mpc.so \
-    --stub "$V/bin/seadrone sitl $scenario --udp 127.0.0.1:$stub_port --duration 120" \
+    --stub "$V/bin/seadrone sitl $scenario --udp 127.0.0.1:$stub_port --duration 120 --signing-key /etc/seadrone/mavlink.key" \
     --run "$V/bin/seadrone run --config $T/run.toml --sim-arm" \
     --seconds "${DEPLOY_TEST_MEASURE_S:-20}" >"$T/probe.json"; then
     loop_result=$(python3 -c 'import json,sys; d=json.load(open(sys.argv[1])); print("READY after %(ready_after_s)s s; RSS %(rss_mib)s MiB (peak %(peak_rss_mib)s); CPU %(cpu_percent_of_one_core)s%% of one core over %(window_s)s s; %(watchdog_pings)s watchdog pings, max gap %(watchdog_max_gap_s)s s; SIGTERM -> exit %(exit_code_after_sigterm)s, STOPPING=1 %(stopping_seen)s; log events %(log_events)s" % d)' "$T/probe.json")

@@ -238,6 +238,23 @@ PY
   fi
   install -d -m 0750 -o "$USER_NAME" -g "$USER_NAME" /var/lib/seadrone
 
+  # ---- MAVLink 2 signing key (issue 13 item 3): generated once, kept across deploys ----
+  # The passphrase (root only) is what MAVProxy's `signing setup` and QGroundControl take;
+  # the key the runtime reads is its SHA-256, as both tools derive it (docs/runtime.md).
+  if [ ! -s "$ETC/mavlink.key" ]; then
+    local pp
+    pp=$(head -c 24 /dev/urandom | base64 | tr -d '/+=\n')
+    (umask 077 && printf '%s\n' "$pp" >"$ETC/mavlink.passphrase")
+    "$PY3" -c 'import hashlib, sys; sys.stdout.buffer.write(hashlib.sha256(sys.argv[1].encode()).digest())' "$pp" >"$ETC/mavlink.key.new"
+    install -m 0640 -o root -g "$USER_NAME" "$ETC/mavlink.key.new" "$ETC/mavlink.key"
+    rm -f "$ETC/mavlink.key.new"
+    chmod 0600 "$ETC/mavlink.passphrase"
+    say "signing: new key $ETC/mavlink.key; install it on the autopilot over USB with MAVProxy: signing setup \$(sudo cat $ETC/mavlink.passphrase)"
+  else
+    say "signing: keeping $ETC/mavlink.key"
+  fi
+  [ "$(stat -c %s "$ETC/mavlink.key")" = 32 ] || die "$ETC/mavlink.key is not 32 bytes"
+
   # ---- checks as the service user ----
   local ref
   ref=$(cd / && runuser -u "$USER_NAME" -- env SEADRONE_SOLVER_LIB="$lib" PYTHONDONTWRITEBYTECODE=1 \

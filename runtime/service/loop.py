@@ -29,7 +29,8 @@ override it produced.
 Threads: the link's I/O thread (decode, heartbeats, listeners), a :class:`VehicleSession`
 thread (message rates, parameter check and, with ``--sim-arm`` only, arming and MANUAL
 after each (re)connection: these wait for COMMAND_ACKs and must not stall the loop), and the
-loop in the main thread, where SIGINT/SIGTERM set the stop event.
+loop in the main thread, where SIGINT/SIGTERM/SIGHUP set the stop event (SIGHUP is a stop,
+like SIGTERM: the logs are appended and rotated, there is nothing to reopen).
 
 Missions (``[mission] source``). ``local``: the config's points. ``plan``: a QGroundControl
 ``.plan`` read at start. ``vehicle``: a :class:`MissionFeed` thread downloads the control
@@ -761,7 +762,8 @@ def run_runtime(
     stop: threading.Event | None = None,
 ) -> int:
     """``seadrone run``: load the solver, open the link, run the loop until SIGINT/SIGTERM
-    (or ``stop``), then neutral, release, close. Returns the exit code (0 after a clean stop).
+    (or ``stop``; SIGHUP is handled as SIGTERM), then neutral, release, close. Returns the
+    exit code (0 after a clean stop).
 
     Raises ``SolverLoadError`` (the CLI's exit 3) before anything is sent.
     """
@@ -775,7 +777,10 @@ def run_runtime(
         )
         previous: dict[signal.Signals, Any] = {}
         if threading.current_thread() is threading.main_thread():
-            for sig in (signal.SIGINT, signal.SIGTERM):
+            # SIGHUP (a closed terminal, ``systemctl kill -s HUP``) stops like SIGTERM: the
+            # logs are appended per run and rotated by size (log.py), so there is nothing to
+            # reopen, and a controller that went on unattended after a hang-up would surprise.
+            for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
                 previous[sig] = signal.signal(sig, request.handler)
         link = Link(config.link)
         s = config.safety

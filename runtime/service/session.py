@@ -33,8 +33,8 @@ WATCHED_PARAMS: tuple[str, ...] = tuple(
 PARAM_CHECK_PERIOD_S = 10.0
 #: The thrust path: a change from the set-up value means our thrust no longer reaches the
 #: motors as computed.
-_THRUST_PATH = ("PILOT_STEER_TYPE", "SERVO1_FUNCTION", "SERVO3_FUNCTION", "MOT_SLEWRATE")
-_THRUST_PATH += ("RC1_DZ", "RC3_DZ")
+_THRUST_PATH: tuple[str, ...] = ("PILOT_STEER_TYPE", "SERVO1_FUNCTION", "SERVO3_FUNCTION")
+_THRUST_PATH += ("MOT_SLEWRATE", "RC1_DZ", "RC3_DZ")
 _FAILSAFE_ENABLES = ("FS_THR_ENABLE", "FS_GCS_ENABLE", "FS_ACTION")
 _BOOT_TIMED = ("ATTITUDE", "GLOBAL_POSITION_INT", "LOCAL_POSITION_NED", "SYSTEM_TIME")
 _REBOOT_BACK_MS = 1000

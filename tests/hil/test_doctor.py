@@ -8,6 +8,7 @@ doctor's own `--timeout` (kept short here) and the link's parameter timeouts.
 from __future__ import annotations
 
 import json
+import math
 import socket
 import subprocess
 import sys
@@ -28,6 +29,7 @@ from seadrone.firmware_bridge.sitl.pty import open_pty_pair
 from seadrone.firmware_bridge.sitl.stub import SitlStub, StubSettings, StubWorld
 from seadrone.runtime.control.solver import DEFAULT_FAST_LIBRARY, FAST_LIBRARY_ENV
 from seadrone.runtime.evaluation.hil import dump_toml
+from seadrone.runtime.service import doctor as doctor_module
 from seadrone.runtime.service.config import load_runtime_config
 from seadrone.runtime.service.doctor import (
     Status,
@@ -36,13 +38,31 @@ from seadrone.runtime.service.doctor import (
     check_solver,
     judge_override_time,
 )
+from seadrone.runtime.service.doctor import _timing_check as REAL_TIMING_CHECK
 
 pytestmark = pytest.mark.hil
 
 REPO = Path(__file__).resolve().parents[2]
 
 HEARTBEAT_TIMEOUT_S = 3.0  # the stub's heartbeat is 1 Hz
-SPEED_IRRELEVANT_PERIOD_S = 1.0  # the longest [controller] control_period_s allowed
+
+
+@pytest.fixture(autouse=True)
+def speed_is_not_asserted_here(monkeypatch):
+    """A test must not assert wall-clock speed (a loaded machine once gave a 276 ms median
+    against the 100 ms period): here the solver timing verdicts judge against an unlimited
+    budget, so the checks' structure, statuses and solves are what is asserted. The doctor
+    itself is untouched (on a Pi it judges against the period); the verdict rule is
+    asserted with synthetic times in test_the_solver_timing_verdict_*; speed is `make
+    bench`'s."""
+    real = doctor_module._timing_check
+
+    def unlimited(name, head, steps, _budget_ms, data, elapsed_s):
+        return real(name, head, steps, math.inf, data, elapsed_s)
+
+    monkeypatch.setattr(doctor_module, "_timing_check", unlimited)
+
+
 #: The vehicle check's lines (vehicle_check.py) for a boat set up as recommended.
 PARAMETERS = (
     "RC_OVERRIDE_TIME",
@@ -69,12 +89,6 @@ def write_config(tmp_path: Path, endpoint: str, **tables: Mapping[str, Any]) -> 
         "origin": {"latitude_deg": 63.4389, "longitude_deg": 10.3995},
         "mission": {"goal": {"x": 30.0, "y": 40.0}},
         "log": {"path": str(tmp_path / "log" / "run.jsonl")},
-        # The solver check's budget is the control period. A test must not assert wall-clock
-        # speed (a loaded machine once gave a 276 ms median against 100 ms): the longest
-        # period the config allows makes the budget irrelevant here, while the doctor does
-        # on a Pi exactly what it does (speed is `make bench`'s; the verdict's logic is
-        # asserted with synthetic times in test_the_solver_timing_verdict_*).
-        "controller": {"control_period_s": SPEED_IRRELEVANT_PERIOD_S},
     }
     for name, table in tables.items():
         data[name] = {**data.get(name, {}), **table}
@@ -141,7 +155,7 @@ def test_every_check_passes_against_the_stub_set_up_as_recommended(tmp_path, cap
     # the solve time depends on the machine's load: over the period is a WARN, not a FAIL
     assert checks["solver"]["status"] in ("PASS", "WARN"), checks["solver"]
     assert checks["solver"]["data"]["cold_status"] == "solved"
-    assert checks["solver"]["data"]["budget_ms"] == pytest.approx(SPEED_IRRELEVANT_PERIOD_S * 1e3)
+    assert checks["solver"]["data"]["budget_ms"] == pytest.approx(100.0)
     assert len(checks["solver"]["data"]["steps_ms"]) >= 1
     assert "vehicle type" in lines[3] and "ArduPilot boat" in lines[3]
     # one printed line per check, each starting with its status, then the verdict
@@ -354,16 +368,12 @@ def _plan(solve_ms: float, ok: bool = True) -> Any:
 )
 def test_the_solver_timing_verdict_is_the_median_against_the_period(step_ms, status):
     """The doctor's speed rule on a real Pi, with synthetic times (no wall clock)."""
-    from seadrone.runtime.service.doctor import _timing_check
-
-    c = _timing_check("solver", "cold 5 ms", [_plan(ms) for ms in step_ms], 100.0, {}, 0.1)
+    c = REAL_TIMING_CHECK("solver", "cold 5 ms", [_plan(ms) for ms in step_ms], 100.0, {}, 0.1)
     assert c.status.value == status, c
     if status == "FAIL":
         assert "too slow" in c.action
 
 
 def test_the_solver_timing_verdict_fails_unsolved_steps_whatever_their_speed():
-    from seadrone.runtime.service.doctor import _timing_check
-
-    c = _timing_check("solver", "cold", [_plan(1.0), _plan(1.0, ok=False)], 100.0, {}, 0.1)
+    c = REAL_TIMING_CHECK("solver", "cold", [_plan(1.0), _plan(1.0, ok=False)], 100.0, {}, 0.1)
     assert c.status.value == "FAIL" and "not solved" in c.detail

@@ -128,3 +128,52 @@ def test_a_reboot_shorter_than_the_vehicle_timeout_triggers_the_set_up_again(rig
         lambda: any(not _neutral(rig, o) for o in rig.line.overrides_since(resumed_s)), 10.0
     )
     assert "vehicle_setup" in [e["reason"] for e in rig.events("neutral")]
+
+
+def test_with_signing_on_impostor_frames_with_the_vehicles_own_ids_are_refused(tmp_path):
+    """The issue's 14 m: unsigned GLOBAL_POSITION_INT with the vehicle's system *and*
+    component. Only signing tells them apart; with the key on both sides they are refused."""
+    from seadrone.runtime.evaluation.hil import (
+        DEFAULT_ORIGIN,
+        recommended_stub_settings,
+        runtime_config_for_scenario,
+        world_from_scenario,
+    )
+    from seadrone.runtime.evaluation.lockstep import LockstepRig
+    from seadrone.runtime.service.config import parse_runtime_config
+
+    key = bytes(range(1, 33))
+    key_path = tmp_path / "mavlink.key"
+    key_path.write_bytes(key)
+    path = tmp_path / "long_run.toml"
+    path.write_text(LONG_RUN_SCENARIO)
+    sc = load_scenario(path)
+    cfg = runtime_config_for_scenario(sc, "lockstep", 115200, "wamv", DEFAULT_ORIGIN)
+    cfg["link"]["signing_key_path"] = str(key_path)
+    rig = LockstepRig(
+        parse_runtime_config(cfg, str(path)),
+        world_from_scenario(sc, DEFAULT_ORIGIN, 7, True),
+        recommended_stub_settings(signing_key=key),
+    )
+    rig.start()
+    try:
+        assert rig.run_until(rig.driving, 30.0), "the signed runtime never drove the boat"
+        rig.run_for(1.0)
+        state0 = rig.telemetry.state(rig.link.now_s())
+        before = rig.link.stats()
+        far = mavlink2.MAVLink_global_position_int_message(
+            10**9, 634_000_000, 104_000_000, 0, 0, 500, 0, 0, 0
+        )
+        for _ in range(20):
+            _to_runtime(rig, 1, 1, far)  # the vehicle's own ids, unsigned
+            rig.run_for(0.1)
+        after = rig.link.stats()
+        refused = after.unsigned_rejected - before.unsigned_rejected
+        print(f"signed link: {refused} unsigned impostor frames with the vehicle's ids refused")
+        assert refused == 20
+        state = rig.telemetry.state(rig.link.now_s())
+        assert abs(state.y_m - state0.y_m) < 10.0
+        assert not rig.events("implausible")
+        assert all(not _neutral(rig, o) for o in rig.line.overrides_since(rig.stub.time_s - 2.0))
+    finally:
+        rig.stop()

@@ -22,6 +22,7 @@ EXAMPLE = REPO / "config" / "example-boat.toml"
 def base() -> dict:
     data = tomllib.loads(EXAMPLE.read_text())
     data["link"].pop("tlog_path")
+    data["link"].pop("signing_key_path")  # explicit: unsigned (the Pi's key is made at deploy)
     data.pop("log")
     return data
 

@@ -97,6 +97,7 @@ def _parent(d: dict[str, Any], path: tuple[str, ...]) -> dict[str, Any] | None:
 def mutated_config(draw: st.DrawFn, tmp: Path) -> bytes:
     data = copy.deepcopy(BASE)
     data["link"]["tlog_path"] = str(tmp / "run.tlog")
+    data["link"].pop("signing_key_path")  # explicit: unsigned (the Pi's key is made at deploy)
     data["log"]["path"] = str(tmp / "run.jsonl")
     for _ in range(draw(st.integers(1, 3))):
         path = draw(st.sampled_from(KEY_PATHS))

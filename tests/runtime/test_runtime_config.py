@@ -27,6 +27,7 @@ def _example_without_paths() -> dict:
     data = tomllib.loads(EXAMPLE.read_text())
     # The example logs under /var/lib/seadrone (the Pi's); not present on a test machine.
     data["link"].pop("tlog_path")
+    data["link"].pop("signing_key_path")  # explicit: unsigned (the Pi's key is made at deploy)
     data.pop("log")
     return data
 

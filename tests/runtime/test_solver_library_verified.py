@@ -62,6 +62,7 @@ def test_seadrone_run_with_a_truncated_library_exits_3_with_one_line(tmp_path):
         f.truncate(bad.stat().st_size // 3)
     data = tomllib.loads((REPO / "config" / "example-boat.toml").read_text())
     data["link"].pop("tlog_path")
+    data["link"].pop("signing_key_path")  # explicit: unsigned (the Pi's key is made at deploy)
     data.pop("log")
     cfg = tmp_path / "boat.toml"
     cfg.write_text(dump_toml(data))
