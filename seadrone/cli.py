@@ -209,12 +209,7 @@ def cmd_hil(args: argparse.Namespace) -> int:
         solver_backend=args.solver,
     )
     try:
-        if args.lockstep:
-            from seadrone.runtime.evaluation.lockstep import run_lockstep
-
-            run = run_lockstep(sc, options)  # simulated time, in this process
-        else:
-            run = run_hil(sc, options)
+        run = run_hil(sc, options)
     except HilError as e:
         print(f"seadrone hil: {e}", file=sys.stderr)
         return ExitCode.FAILED
@@ -224,8 +219,7 @@ def cmd_hil(args: argparse.Namespace) -> int:
     if args.plot:
         from seadrone.runtime.evaluation.plot import plot_run
 
-        title = "HIL lockstep" if args.lockstep else f"HIL {args.baud} baud"
-        plot_run(run.scenario, run.history, args.plot, title=title)
+        plot_run(run.scenario, run.history, args.plot, title=f"HIL {args.baud} baud")
     print(HIL_HEADER)
     print(_hil_summary(r))
     if run.runtime_exit_code != 0:
@@ -243,7 +237,7 @@ def _hil_summary(r: ResultJson) -> str:
     lat = r.get("latency_ms") or {"median": math.nan, "p99": math.nan, "max": math.nan}
     misses = r.get("deadline_misses")
     return (
-        _summary(r) + f" {r.get('baud', '-'):>6} {lat['median']:>7.1f} {lat['p99']:>7.1f} "
+        _summary(r) + f" {r['baud']:>6} {lat['median']:>7.1f} {lat['p99']:>7.1f} "
         f"{lat['max']:>7.1f} {'-' if misses is None else misses:>4}"
     )
 
@@ -333,40 +327,143 @@ def _add_montecarlo(sub: Any) -> None:
         default="sqp",
         help="MPC backend (default sqp: deterministic and fast; falls back to ipopt)",
     )
+    p.add_argument(
+        "--engine",
+        choices=("local", "ray"),
+        default="local",
+        help="local processes (default) or Ray (pip install seadrone-mpc[scale])",
+    )
+    p.add_argument("--address", help="Ray cluster to join (e.g. 10.0.0.5:6379; default: start one)")
+    p.add_argument(
+        "--space", metavar="TOML", help="scenario space (default config/montecarlo.toml)"
+    )
+    p.add_argument(
+        "--store", metavar="DIR", help="append every finished encounter to Parquet files in DIR"
+    )
+    p.add_argument("--resume", action="store_true", help="continue the run in --store")
+    p.add_argument(
+        "--summary-only", action="store_true", help="run nothing: summarise what --store holds"
+    )
+    p.add_argument("--html", metavar="OUT", help="write a self-contained HTML report")
+    p.add_argument(
+        "--progress",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="progress bar on stderr (default: when stderr is a terminal)",
+    )
     p.set_defaults(func=cmd_montecarlo)
 
 
 def cmd_montecarlo(args: argparse.Namespace) -> int:
-    """0: no collision; 1: a collision; 2: bad arguments; 3: solver library missing."""
-    from seadrone.firmware_bridge.vessel.settings import write_json_atomic
-    from seadrone.runtime.evaluation.montecarlo import run_montecarlo
+    """0: no collision; 1: a collision; 2: bad arguments, space or store; 3: solver library
+    missing."""
+    from seadrone.firmware_bridge.vessel.settings import SettingsError, write_json_atomic
+    from seadrone.runtime.evaluation import mc_report
+    from seadrone.runtime.evaluation import montecarlo as mc
+    from seadrone.runtime.evaluation.mc_space import load_space
 
     if args.count < 1 or args.jobs < 1:
         print("montecarlo: --count and --jobs must be >= 1", file=sys.stderr)
         return ExitCode.BAD_INPUT
-    run = run_montecarlo(args.count, args.seed, jobs=args.jobs, backend=args.solver)
-    s = run.summary
-    sep = s["min_separation_m"]
-    print(
-        f"encounters {s['encounters']} (vessels {s['vessels']})  collisions {s['collisions']}  "
-        f"min separation min/p5/median {sep['min']}/{sep['p5']}/{sep['median']} m  "
-        f"COLREG violations {s['colreg_violations']}/{s['colreg_checks']} "
-        f"({100 * s['colreg_violation_rate']:.1f}%)  reached {s['reached']}  "
-        f"time lost median {s['time_lost_s']['median']} s  "
-        f"{s['seconds_per_encounter']} s/encounter on {s['jobs']} jobs"
-    )
+    if (args.resume or args.summary_only) and not args.store:
+        print("montecarlo: --resume and --summary-only need --store DIR", file=sys.stderr)
+        return ExitCode.BAD_INPUT
+    try:
+        space = load_space(args.space)
+    except SettingsError as e:
+        print(f"seadrone: {e}", file=sys.stderr)
+        return ExitCode.BAD_INPUT
+    meta = {
+        "seed": args.seed,
+        "backend": args.solver,
+        "space": space.as_dict(),
+        "code": mc.code_fingerprint(),
+    }
+    progress = sys.stderr.isatty() if args.progress is None else args.progress
+    if args.store:
+        try:
+            from seadrone.runtime.evaluation.mc_store import Store, StoreMismatch
+        except ImportError:
+            print(
+                "montecarlo: --store needs pyarrow: pip install 'seadrone-mpc[mc]'", file=sys.stderr
+            )
+            return ExitCode.BAD_INPUT
+        store = Store(args.store)
+        if args.summary_only:
+            stored = store.meta()
+            if stored is None:
+                print(f"montecarlo: {args.store}: no run stored there", file=sys.stderr)
+                return ExitCode.BAD_INPUT
+            meta = stored
+        else:
+            try:
+                store.open(meta | {"count": args.count}, resume=args.resume)
+            except StoreMismatch as e:
+                print(f"montecarlo: {e}", file=sys.stderr)
+                return ExitCode.BAD_INPUT
+            done = store.done_indices()
+            todo = [i for i in range(args.count) if i not in done]
+            if done:
+                print(f"montecarlo: {len(done)} stored, {len(todo)} to run", file=sys.stderr)
+            try:
+                mc.run_into(
+                    store,
+                    args.seed,
+                    todo,
+                    args.count,
+                    space,
+                    args.solver,
+                    args.engine,
+                    args.jobs,
+                    args.address,
+                    progress,
+                )
+            except mc.EngineUnavailable as e:
+                print(f"montecarlo: {e}", file=sys.stderr)
+                return ExitCode.BAD_INPUT
+            store.compact()
+        table = store.read_table()
+        keep = [c for c in table.column_names if not c.startswith("track_")]
+        rows = table.to_pylist() if args.html else table.select(keep).to_pylist()
+    else:
+        if args.summary_only:
+            return ExitCode.BAD_INPUT
+        rows = []
+        try:
+            mc.run_into(
+                rows,
+                args.seed,
+                list(range(args.count)),
+                args.count,
+                space,
+                args.solver,
+                args.engine,
+                args.jobs,
+                args.address,
+                progress,
+            )
+        except mc.EngineUnavailable as e:
+            print(f"montecarlo: {e}", file=sys.stderr)
+            return ExitCode.BAD_INPUT
+        rows.sort(key=lambda r: r["index"])
+    s = mc_report.summarise(rows, space)
+    print(mc_report.summary_text(s))
     if args.json:
         write_json_atomic(
             args.json,
-            {
-                "seed": args.seed,
-                "count": args.count,
-                "solver": args.solver,
+            meta
+            | {
                 "summary": s,
-                "encounters": run.encounters,
+                "encounters": [
+                    {k: v for k, v in r.items() if not k.startswith("track_")} for r in rows
+                ],
             },
         )
-    return ExitCode.FAILED if s["collisions"] else ExitCode.OK
+    if args.html:
+        from seadrone.firmware_bridge.vessel.settings import write_text_atomic
+
+        write_text_atomic(args.html, mc_report.html_report(rows, s, meta, space))
+    return ExitCode.FAILED if s["collision"]["encounters_with_collision"] else ExitCode.OK
 
 
 def _add_imazu(sub: Any) -> None:
@@ -663,12 +760,6 @@ def build_parser() -> argparse.ArgumentParser:
         choices=BACKENDS,
         default="ipopt",
         help="the runtime's MPC backend ([solver] backend)",
-    )
-    h.add_argument(
-        "--lockstep",
-        action="store_true",
-        help="the real runtime vs the stub in this process on simulated time "
-        "(runtime/evaluation/lockstep.py): deterministic, faster than real time",
     )
     h.set_defaults(func=cmd_hil)
     _add_doctor(sub)

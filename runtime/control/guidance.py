@@ -40,6 +40,7 @@ Angles are ENU radians inside; cross-track error is positive to the left of the 
 
 from __future__ import annotations
 
+import bisect
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -241,6 +242,21 @@ class RouteGuidance:
         self._lengths = np.hypot(d[:, 0], d[:, 1])
         self._cum = np.concatenate([[0.0], np.cumsum(self._lengths)])
         self._build_speed_profile()
+        # The same tables as Python lists: point_at and speed_at run ~20 times per control
+        # step, and numpy's per-call overhead on scalars was most of their time.
+        self._cum_list: list[float] = self._cum.tolist()
+        self._segments_scalar = list(
+            zip(
+                self.path.points[:-1].tolist(),
+                self._d.tolist(),
+                self._lengths.tolist(),
+                self.path.yaw_start_rad.tolist(),
+                self.path.yaw_end_rad.tolist(),
+                strict=False,
+            )
+        )
+        self._grid_list: list[float] = self._grid.tolist()
+        self._vmax_list: list[float] = self._vmax.tolist()
 
     @classmethod
     def from_goal(
@@ -306,20 +322,20 @@ class RouteGuidance:
         self._vmax = v
 
     def speed_at(self, s: float) -> float:
-        return float(np.interp(s, self._grid, self._vmax))
+        return _interp(float(s), self._grid_list, self._vmax_list)
 
     def point_at(self, s: float) -> tuple[float, float, float]:
         """x, y, heading (ENU rad, wrapped to [-pi, pi]) on the path at arc length ``s``
         (clamped); the heading is continuous along a fillet."""
         if len(self._lengths) == 0:
             return float(self.points[0, 0]), float(self.points[0, 1]), 0.0
-        s = min(max(s, 0.0), self.length_m)
-        i = int(self._segment(np.array(s)))
-        f = (s - self._cum[i]) / self._lengths[i]
-        xy = self.points[i] + f * self._d[i]
-        p = self.path
-        yaw = float(p.yaw_start_rad[i] + f * (p.yaw_end_rad[i] - p.yaw_start_rad[i]))
-        return float(xy[0]), float(xy[1]), math.remainder(yaw, 2.0 * math.pi)
+        s = float(min(max(s, 0.0), self.length_m))
+        # _segment's searchsorted(side="right") - 1, clipped, on the Python list.
+        i = min(max(bisect.bisect_right(self._cum_list, s) - 1, 0), len(self._segments_scalar) - 1)
+        (px, py), (dx, dy), length, yaw0, yaw1 = self._segments_scalar[i]
+        f = (s - self._cum_list[i]) / length
+        yaw = yaw0 + f * (yaw1 - yaw0)
+        return px + f * dx, py + f * dy, math.remainder(yaw, 2.0 * math.pi)
 
     def progress(self, x: float, y: float) -> RouteProgress:
         """Projection of a position onto the path, searched from the current progress on."""
@@ -390,3 +406,24 @@ class RouteGuidance:
             s = min(self.length_m, s + v * step_s)
             v = min(self.speed_at(s), v + self.config.accel_m_s2 * step_s)
         return ref
+
+
+def _interp(x: float, xp: list[float], fp: list[float]) -> float:
+    """``float(np.interp(x, xp, fp))`` for one x, operation for operation (numpy's
+    ``arr_interp``: ends held, exact grid points returned as they are, NaN-safe slope)."""
+    if math.isnan(x):
+        return x
+    if x > xp[-1]:
+        return fp[-1]
+    if x < xp[0]:
+        return fp[0]
+    j = bisect.bisect_right(xp, x) - 1
+    if j == len(xp) - 1 or xp[j] == x:
+        return fp[j]
+    slope = (fp[j + 1] - fp[j]) / (xp[j + 1] - xp[j])
+    y = slope * (x - xp[j]) + fp[j]
+    if math.isnan(y):
+        y = slope * (x - xp[j + 1]) + fp[j + 1]
+        if math.isnan(y) and fp[j] == fp[j + 1]:
+            y = fp[j]
+    return y

@@ -27,6 +27,7 @@ from seadrone.runtime.control.guidance import DEFAULT_CRUISE_SPEED_M_S
 from seadrone.runtime.control.route import goal_errors
 from seadrone.runtime.control.situation import classify_encounter, cpa
 from seadrone.runtime.control.solver_types import SolverLoadError
+from seadrone.runtime.evaluation.colreg_eval import EvalConfig, evaluate_run
 from seadrone.runtime.evaluation.scenario import ObstacleSpec, Scenario
 from seadrone.runtime.service.log import percentiles_ms
 
@@ -80,6 +81,84 @@ class SolveTimes(TypedDict):
     max: float
 
 
+class Smoothness(TypedDict):
+    """How smoothly the boat moved (``smoothness``; docs/colreg.md "Smooth motion")."""
+
+    thrust_total_variation_n: float  # sum over steps and both thrusters of |thrust change|
+    thrust_at_limit_fraction: float  # steps with a thruster within 1 % of a limit / steps
+    yaw_rate_reversals: int  # sign changes of r beyond the dead band, whole run
+    yaw_rate_reversals_per_min: float  # ... per minute while manoeuvring (off the route)
+    max_yaw_rate_reversals_per_manoeuvre: int  # most reversals in one excursion off the route
+    manoeuvres: int  # excursions off the route (|cross-track| above the band)
+    manoeuvring_s: float  # time spent off the route
+    max_sway_m_s: float  # largest |v|
+
+
+#: Yaw-rate sign changes are counted with this dead band (a sign is held until |r| exceeds it):
+#: below it the reference's small corrections are noise, not a turn the other way.
+YAW_RATE_DEADBAND_DEG_S = 2.0
+#: Off the route (manoeuvring) while |cross-track| exceeds this.
+MANOEUVRE_BAND_M = 2.0
+#: A thruster is "at its limit" within this fraction of the limit.
+LIMIT_FRACTION = 0.01
+
+
+def smoothness(
+    history: History,
+    thrust_limits_n: tuple[float, float],
+    deadband_deg_s: float = YAW_RATE_DEADBAND_DEG_S,
+    band_m: float = MANOEUVRE_BAND_M,
+) -> Smoothness:
+    """The smoothness figures of one run (thrust, yaw-rate reversals, sway)."""
+    if not history.states:
+        return Smoothness(
+            thrust_total_variation_n=0.0,
+            thrust_at_limit_fraction=0.0,
+            yaw_rate_reversals=0,
+            yaw_rate_reversals_per_min=0.0,
+            max_yaw_rate_reversals_per_manoeuvre=0,
+            manoeuvres=0,
+            manoeuvring_s=0.0,
+            max_sway_m_s=0.0,
+        )
+    states = np.array(history.states)
+    thrust = np.array(history.thrusts_n)
+    t = np.array(history.t_s)
+    dt = float(np.median(np.diff(t))) if len(t) > 1 else 0.1
+    tv = float(np.abs(np.diff(thrust, axis=0)).sum()) if len(thrust) > 1 else 0.0
+    lo, hi = thrust_limits_n
+    at_limit = (thrust <= lo * (1.0 - LIMIT_FRACTION)) | (thrust >= hi * (1.0 - LIMIT_FRACTION))
+    limit_frac = float(np.mean(np.any(at_limit, axis=1)))
+    r = np.degrees(states[:, 5])
+    # Sign held through the dead band; a reversal is a flip of the held sign.
+    sign = np.zeros(len(r), dtype=int)
+    held = 0
+    flips = np.zeros(len(r), dtype=bool)
+    for k, rk in enumerate(r):
+        if rk > deadband_deg_s or rk < -deadband_deg_s:
+            new = 1 if rk > 0 else -1
+            flips[k] = held != 0 and new != held
+            held = new
+        sign[k] = held
+    off = np.abs(np.array(history.cross_track_m)) > band_m
+    # Excursions: runs of ``off``; the first and last step of each bound a manoeuvre.
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], off.astype(int), [0]])))
+    windows = list(zip(edges[0::2], edges[1::2], strict=True))
+    per = [int(flips[a:b].sum()) for a, b in windows]
+    off_s = float(off.sum()) * dt
+    flips_off = int(sum(per))
+    return Smoothness(
+        thrust_total_variation_n=round(tv, 1),
+        thrust_at_limit_fraction=round(limit_frac, 4),
+        yaw_rate_reversals=int(flips.sum()),
+        yaw_rate_reversals_per_min=round(60.0 * flips_off / off_s, 2) if off_s > 0 else 0.0,
+        max_yaw_rate_reversals_per_manoeuvre=max(per, default=0),
+        manoeuvres=len(windows),
+        manoeuvring_s=round(off_s, 1),
+        max_sway_m_s=round(float(np.max(np.abs(states[:, 4]))), 3),
+    )
+
+
 class ObstacleResult(TypedDict):
     index: int
     min_separation_m: float  # hull to hull
@@ -112,6 +191,9 @@ class ResultJson(TypedDict, total=False):
     profile: str
     colreg_violations: int
     time_lost_s: float | None
+    smoothness: Smoothness
+    smoothness_traffic_free: Smoothness | None
+    colreg_eval: dict[str, Any]
     # simulate
     solver: str
     current_estimate_enu_m_s: list[float]
@@ -144,6 +226,7 @@ def result_json(
     obstacles_out: list[dict[str, Any]] = []
     collisions = 0
     overall_min: float | None = None
+    colreg_eval: dict[str, Any] | None = None
     if scenario.obstacles and history.states:
         obs_xy = np.stack(history.obstacles_xy)  # (T, n_obs, 2)
         sep_all = np.zeros((len(states), len(scenario.obstacles)))
@@ -212,6 +295,7 @@ def result_json(
                 }
             )
         overall_min = round(float(sep_all.min()), 3)
+        colreg_eval = _independent_eval(scenario, history, states, obs_xy)
     xy = states[:, :2]
     path_len = float(
         np.sum(np.hypot(*np.diff(np.vstack([scenario.start_state[:2], xy]), axis=0).T))
@@ -242,6 +326,10 @@ def result_json(
     }
     out["colreg_violations"] = sum(o["colreg"]["violations"] for o in obstacles_out)
     out["time_lost_s"] = _time_lost_s(scenario, mode, reached, time_to_goal_s, extra, traffic_free)
+    out["smoothness"] = smoothness(history, scenario.profile.thrust_limits_n)
+    if colreg_eval is not None:
+        out["colreg_eval"] = colreg_eval
+    out["smoothness_traffic_free"] = _twin_smoothness(scenario, mode, extra, traffic_free)
     return cast(ResultJson, {**out, **(extra or {})})
 
 
@@ -379,6 +467,23 @@ def colreg_checks(
     return out
 
 
+def _independent_eval(
+    scenario: Scenario, history: History, states: np.ndarray, obs_xy: np.ndarray
+) -> dict[str, Any]:
+    """Woerner et al.'s scores (``colreg_eval.py``) of every moving obstacle of the run."""
+    t = np.array(history.t_s)
+    own_v = np.array([ground_velocity_from_body(s[3], s[4], s[2]) for s in states])
+    targets = []
+    for j, o in enumerate(scenario.obstacles):
+        v = np.array([o.velocity_at(tk) for tk in history.t_s], dtype=float)
+        targets.append((obs_xy[:, j], v, scenario.profile.hull_radius_m + o.radius_m))
+    moving = [j for j, o in enumerate(scenario.obstacles) if o.speed_m_s > 0.0]
+    out = evaluate_run(t, states[:, :2], own_v, [targets[j] for j in moving], EvalConfig())
+    for e in out["encounters"]:
+        e["index"] = moving[e["index"]]
+    return out
+
+
 def _cpa_per_step(
     history: History, states: np.ndarray, obs_xy: np.ndarray, obstacle: ObstacleSpec
 ) -> Iterator[tuple[float, float]]:
@@ -470,6 +575,7 @@ class TrafficFreeTimes:
         self.run_twin = run_twin
         self.max_entries = max_entries
         self._times: dict[str, float | None] = {}
+        self._smooth: dict[str, Smoothness | None] = {}
 
     def __len__(self) -> int:
         return len(self._times)
@@ -480,14 +586,21 @@ class TrafficFreeTimes:
             self.store(scenario, backend, self.run_twin(traffic_free_twin(scenario), backend))
         return self._times[key]
 
+    def smoothness(self, scenario: Scenario, backend: str) -> Smoothness | None:
+        """The twin's smoothness figures (run it if it has not been yet)."""
+        self.time_to_goal_s(scenario, backend)
+        return self._smooth.get(_twin_key(scenario, backend))
+
     def store(self, scenario: Scenario, backend: str, twin_result: ResultJson) -> None:
         """Record the result JSON of ``scenario``'s traffic-free twin (run by the caller)."""
         if len(self._times) >= self.max_entries:
-            self._times.pop(next(iter(self._times)))
+            first = next(iter(self._times))
+            self._times.pop(first)
+            self._smooth.pop(first, None)
         reached = twin_result["reached"]
-        self._times[_twin_key(scenario, backend)] = (
-            twin_result["time_to_goal_s"] if reached else None
-        )
+        key = _twin_key(scenario, backend)
+        self._times[key] = twin_result["time_to_goal_s"] if reached else None
+        self._smooth[key] = twin_result.get("smoothness")
 
 
 def traffic_free_twin(scenario: Scenario) -> Scenario:
@@ -524,6 +637,22 @@ def _time_lost_s(
     except SolverLoadError:
         return None
     return None if free_s is None else round(time_to_goal_s - free_s, 2)
+
+
+def _twin_smoothness(
+    scenario: Scenario,
+    mode: str,
+    extra: dict[str, Any] | None,
+    traffic_free: TrafficFreeTimes | None,
+) -> Smoothness | None:
+    """The traffic-free twin's smoothness (None without traffic, a memo or a solver)."""
+    if not scenario.obstacles or traffic_free is None or mode not in ("simulate", "hil"):
+        return None
+    backend = str((extra or {}).get("solver", "ipopt"))
+    try:
+        return traffic_free.smoothness(scenario, backend)
+    except SolverLoadError:
+        return None
 
 
 def _route_speed(scenario: Scenario) -> float:

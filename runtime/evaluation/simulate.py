@@ -103,7 +103,8 @@ def simulate(
             est = estimator.update(ground_measurement(t_next, state, current_true), plan.thrust_n)
             if est.valid:
                 current_param = np.asarray(est.current_enu_m_s, dtype=float)
-        cross = ctrl.guidance.progress(state[0], state[1]).cross_track_m
+        progress = ctrl.guidance.progress(state[0], state[1])  # one projection per step
+        cross = progress.cross_track_m
         obs_xy = np.array([o.position_at(t_next) for o in scenario.obstacles]).reshape(-1, 2)
         history.add(
             t_next,
@@ -118,7 +119,7 @@ def simulate(
         )
         # A closed route (a figure of eight) starts at its goal: arrival also needs the
         # progress along the route to be complete.
-        route_done = ctrl.guidance.progress(state[0], state[1]).remaining_m <= cfg.arrival_radius_m
+        route_done = progress.remaining_m <= cfg.arrival_radius_m
         if route_done and within_goal(scenario, state) and ctrl.at_rest(state, current_true):
             reached, t_goal = True, t_next
             break
@@ -129,7 +130,13 @@ def simulate(
             float(np.hypot(*(current_param - current_true))), 4
         )
     result = result_json(
-        scenario, history, "simulate", reached, t_goal, extra, traffic_free or traffic_free_times()
+        scenario,
+        history,
+        "simulate",
+        reached,
+        t_goal,
+        extra,
+        traffic_free if traffic_free is not None else traffic_free_times(),
     )
     return SimulationRun(scenario, history, result)
 
