@@ -16,7 +16,7 @@ from seadrone.firmware_bridge.vessel.settings import write_text_atomic
 
 
 def _num(v: float) -> str:
-    return repr(round(float(v), 6))
+    return repr(float(f"{float(v):.9g}"))
 
 
 def _str(s: str) -> str:

@@ -95,7 +95,8 @@ class Programme:
         raise NotImplementedError
 
     def f(self, fraction: float) -> float:
-        """A thrust level: + fractions of full ahead, - of full astern."""
+        """A thrust level: + fractions of full ahead, - of full astern (cut to +-1)."""
+        fraction = max(-1.0, min(1.0, fraction))
         return fraction * (self.ahead_n if fraction >= 0.0 else self.astern_n)
 
 
