@@ -113,6 +113,15 @@ MAX_AIS_LENGTH_M = 500.0
 MAX_AIS_BEAM_M = 80.0
 #: AIS_VESSEL.heading (cdeg) at or above this is "not available".
 _AIS_HEADING_UNKNOWN_CDEG = 36000
+#: A vessel this slow (0.5 kn) is at anchor or moored: it reports every 3 min (ITU-R M.1371
+#: Class A) and Rover re-sends its last report every 30 s with a growing ``tslc``, so its
+#: contact is kept up to :data:`AIS_STATIONARY_MAX_AGE_S` whatever ``max_age_s`` says.
+AIS_STATIONARY_SPEED_M_S = 0.5 * 1852.0 / 3600.0
+#: 3 min between reports at anchor, plus Rover's 30 s re-send (AP_AIS.cpp), plus margin.
+AIS_STATIONARY_MAX_AGE_S = 240.0
+#: Two AIS_VESSELs of one MMSI at one position dated within this of each other are one
+#: report (tslc is whole seconds; Class A reports at most every 2 s).
+AIS_RESEND_TOLERANCE_S = 1.5
 
 
 @dataclass(frozen=True)
@@ -143,6 +152,9 @@ class AisContact:
     length_m: float
     beam_m: float
     name: str
+    #: When the vessel made this report (link clock): the AIS_VESSEL's arrival less its
+    #: ``tslc`` (ArduPilot re-sends an unchanged vessel every 30 s with the seconds since
+    #: its last report), so a re-send is the same report, not a fresh one.
     received_s: float
     to_bow_m: float = 0.0
     to_stern_m: float = 0.0
@@ -150,6 +162,19 @@ class AisContact:
     to_starboard_m: float = 0.0
     heading_rad: float | None = None
     course_known: bool = False
+    #: When the AIS_VESSEL carrying it arrived (link clock).
+    arrived_s: float = math.nan
+
+    @property
+    def stationary(self) -> bool:
+        """At anchor or moored by its speed (reports every 3 min)."""
+        return self.speed_m_s < AIS_STATIONARY_SPEED_M_S
+
+    def max_age_s(self, moving_max_age_s: float) -> float:
+        """How old this report may be before it is forgotten."""
+        if self.stationary:
+            return max(moving_max_age_s, AIS_STATIONARY_MAX_AGE_S)
+        return moving_max_age_s
 
     @property
     def yaw_rad(self) -> float:
@@ -233,8 +258,12 @@ class Telemetry:
         default_factory=dict, init=False, repr=False
     )
     trimmed_ais: int = field(default=0, init=False)
+    ais_messages: int = field(default=0, init=False)  # AIS_VESSEL frames taken (re-sends too)
+    ais_resends: int = field(default=0, init=False)  # ... that repeated a report already held
+    ais_out_of_order: int = field(default=0, init=False)  # ... older than the one held
     _own_xy_m: tuple[float, float] = field(default=(0.0, 0.0), init=False, repr=False)
     _ais_max_age_s: float = field(default=math.inf, init=False, repr=False)
+    _ais_positions: dict[int, tuple[int, int]] = field(default_factory=dict, init=False, repr=False)
 
     def __post_init__(self) -> None:
         if self.origin is None:
@@ -346,21 +375,44 @@ class Telemetry:
         seen = self._seen.get(msg_type)
         return math.inf if seen is None else now_s - seen.received_s
 
-    def traffic(self, now_s: float, max_age_s: float = 10.0) -> list[AisContact]:
-        """AIS contacts heard within ``max_age_s``, by MMSI (older ones are forgotten)."""
+    def traffic(self, now_s: float, max_age_s: float = 45.0) -> list[AisContact]:
+        """AIS contacts whose report (dated by ``tslc``) is at most ``max_age_s`` old (a
+        vessel at anchor: :data:`AIS_STATIONARY_MAX_AGE_S`), by MMSI; older ones are
+        forgotten. 45 s: Rover re-sends an unchanged vessel every 30 s, plus margin."""
         self._ais_max_age_s = max_age_s
         contacts = list(self._contacts.items())
-        fresh = [(m, c) for m, c in contacts if now_s - c.received_s <= max_age_s]
+        fresh = [(m, c) for m, c in contacts if now_s - c.received_s <= c.max_age_s(max_age_s)]
         if len(fresh) < len(contacts):
             for m, c in contacts:
                 # Only if unchanged: the link thread may have replaced it meanwhile.
-                if now_s - c.received_s > max_age_s and self._contacts.get(m) is c:
+                if now_s - c.received_s > c.max_age_s(max_age_s) and self._contacts.get(m) is c:
                     self._contacts.pop(m, None)
+                    self._ais_positions.pop(m, None)
         return [c for _, c in sorted(fresh)]
 
     def _update_ais(self, msg: Message, received_s: float) -> None:
+        self.ais_messages += 1
         if self.origin is None:
             return  # cannot place it yet; the next report will do
+        # AP_AIS::send: tslc = seconds since the vessel's last report (an unchanged vessel is
+        # re-sent every 30 s); the report is dated by it. Whole seconds: Rover truncates.
+        tslc = getattr(msg, "tslc", 0)
+        tslc_s = float(tslc) if isinstance(tslc, int | float) and 0 <= tslc < 65535 else 0.0
+        report_s = received_s - tslc_s
+        mmsi = int(msg.MMSI)
+        held = self._contacts.get(mmsi)
+        if held is not None:
+            # The same report re-sent: the same position, and its date moves by under the
+            # 1 s that truncating tslc costs (a vessel reports every 2 s at the most).
+            if (
+                self._ais_positions.get(mmsi) == (msg.lat, msg.lon)
+                and abs(report_s - held.received_s) < AIS_RESEND_TOLERANCE_S
+            ):
+                self.ais_resends += 1
+                return
+            if report_s < held.received_s - AIS_RESEND_TOLERANCE_S:
+                self.ais_out_of_order += 1
+                return
         flags = int(msg.flags)
         lat, lon = msg.lat * 1e-7, msg.lon * 1e-7
         if not (-90.0 <= lat <= 90.0 and -180.0 <= lon <= 180.0):
@@ -381,8 +433,9 @@ class Telemetry:
         bow, stern, port, starboard = dims if dims_ok else (0.0, 0.0, 0.0, 0.0)
         heading_ok = 0 <= msg.heading < _AIS_HEADING_UNKNOWN_CDEG
         name = msg.name if isinstance(msg.name, str) else ""
-        self._contacts[int(msg.MMSI)] = AisContact(
-            mmsi=int(msg.MMSI),
+        self._ais_positions[mmsi] = (int(msg.lat), int(msg.lon))
+        self._contacts[mmsi] = AisContact(
+            mmsi=mmsi,
             x_m=x_m,
             y_m=y_m,
             course_rad=math.radians(msg.COG * 0.01) if cog_ok else 0.0,
@@ -391,13 +444,14 @@ class Telemetry:
             length_m=bow + stern,
             beam_m=port + starboard,
             name=name.strip(),
-            received_s=received_s,
+            received_s=report_s,
             to_bow_m=bow,
             to_stern_m=stern,
             to_port_m=port,
             to_starboard_m=starboard,
             heading_rad=math.radians(msg.heading * 0.01) if heading_ok else None,
             course_known=cog_ok,
+            arrived_s=received_s,
         )
         cap = self.settings.max_ais_contacts
         if len(self._contacts) > 2 * cap:
@@ -408,11 +462,12 @@ class Telemetry:
         own_x, own_y = self._own_xy_m
         max_age_s = self._ais_max_age_s
         kept = sorted(
-            (c for c in self._contacts.values() if now_s - c.received_s <= max_age_s),
+            (c for c in self._contacts.values() if now_s - c.received_s <= c.max_age_s(max_age_s)),
             key=lambda c: math.hypot(c.x_m - own_x, c.y_m - own_y),
         )[:keep]
         self.trimmed_ais += len(self._contacts) - len(kept)
         self._contacts = {c.mmsi: c for c in kept}
+        self._ais_positions = {m: p for m, p in self._ais_positions.items() if m in self._contacts}
 
 
 def _check_finite(msg: Message, names: tuple[str, ...]) -> str | None:

@@ -20,6 +20,14 @@ and speed over ground); without a velocity only the position row of H is used an
 infers the velocity from successive fixes. A new track starts at the observed position with
 the observed velocity, or at rest with ``initial_velocity_sigma_m_s`` when none is given.
 
+Age (issue 12 item 3). A report's time is when the vessel made it (the bridge dates an
+AIS_VESSEL by its ``tslc``). Between reports a track is extrapolated at constant velocity and
+its position uncertainty grows (``F P Fᵀ + Q`` from the last update); ``uncertainty_sigmas``
+of that growth is added to the vessel's radius wherever clearance counts
+(:attr:`Track.clearance_radius_m`: the ``distance``/``risk`` orders, ``prune``, and what the
+service hands the planner). A track lives ``max_age_s`` without a report, a vessel at anchor
+``stationary_max_age_s``.
+
 Bounded work (issue 13, item 2). ``prune(now_s, own_xy)`` expires stale tracks (older than
 ``max_age_s``), drops those whose clearance from the own ship exceeds ``max_range_m`` and
 keeps the nearest ``max_tracks`` (defaults 30 s, 2 km, 32; :class:`TrackerConfig`), so the
@@ -74,6 +82,13 @@ class TrackerConfig:
     max_tracks: :meth:`Tracker.prune` keeps only the nearest this many (by clearance now),
         so that a flood of new MMSIs cannot grow the per-step work. 32: four times the
         MPC's obstacle slots; a harbour with more vessels within 2 km keeps its nearest 32.
+    stationary_max_age_s: the age limit of a track slower than ``stationary_speed_m_s``
+        (0.5 kn): at anchor a vessel reports every 3 min (ITU-R M.1371 Class A) and ArduPilot
+        re-sends its last report every 30 s, so 240 s.
+    uncertainty_sigmas: how many sigmas of the position uncertainty grown since the last
+        report (the filter's ``F P Fᵀ + Q`` over the age) go into the clearance
+        (:attr:`Track.uncertainty_m`, :attr:`Track.clearance_radius_m`); 0 turns it off.
+    max_uncertainty_m: the cap on that growth (a vessel at anchor swings, it does not sail).
     """
 
     position_sigma_m: float = 3.0
@@ -85,6 +100,17 @@ class TrackerConfig:
     risk_horizon_s: float = 300.0
     max_range_m: float = 2000.0
     max_tracks: int = 32
+    stationary_max_age_s: float = 240.0
+    stationary_speed_m_s: float = 0.5 * 1852.0 / 3600.0
+    uncertainty_sigmas: float = 1.0
+    max_uncertainty_m: float = 25.0
+
+    def max_age_for(self, speed_m_s: float) -> float:
+        """A vessel at anchor (slower than ``stationary_speed_m_s``) reports every 3 min:
+        its track lives ``stationary_max_age_s``; a moving one ``max_age_s``."""
+        if speed_m_s < self.stationary_speed_m_s:
+            return max(self.max_age_s, self.stationary_max_age_s)
+        return self.max_age_s
 
     def __post_init__(self) -> None:
         if self.max_tracks < 1:
@@ -97,10 +123,16 @@ class TrackerConfig:
             "default_radius_m",
             "risk_horizon_s",
             "max_range_m",
+            "stationary_max_age_s",
+            "stationary_speed_m_s",
         ):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0.0):
                 raise ValueError(f"{name}: must be finite and > 0, got {value!r}")
+        for name in ("uncertainty_sigmas", "max_uncertainty_m"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0.0):
+                raise ValueError(f"{name}: must be finite and >= 0, got {value!r}")
         if not (math.isfinite(self.accel_noise_m2_s3) and self.accel_noise_m2_s3 >= 0.0):
             raise ValueError(
                 f"accel_noise_m2_s3: must be finite and >= 0, got {self.accel_noise_m2_s3!r}"
@@ -152,6 +184,21 @@ class Track:
     radius_m: float
     source: str
     updates: int
+    #: How far the vessel may be from the extrapolated position beyond what it was at its
+    #: last report (``uncertainty_sigmas`` x the growth of the filter's position sigma since
+    #: then, at most ``max_uncertainty_m``); 0 at an update. It enters the clearance.
+    uncertainty_m: float = 0.0
+
+    @property
+    def age_s(self) -> float:
+        """Seconds since the last observation."""
+        return self.time_s - self.last_update_s
+
+    @property
+    def clearance_radius_m(self) -> float:
+        """The radius to keep clear of: the hull's plus the uncertainty grown since the last
+        report."""
+        return self.radius_m + self.uncertainty_m
 
     @property
     def speed_m_s(self) -> float:
@@ -216,6 +263,20 @@ class _Filter:
         self.state = np.vstack([pos, np.zeros(2) if vel is None else vel])  # rows p, v
         vel_sigma = cfg.initial_velocity_sigma_m_s if vel is None else cfg.velocity_sigma_m_s
         self.cov = np.diag([cfg.position_sigma_m**2, vel_sigma**2])
+
+    def speed_m_s(self) -> float:
+        return float(math.hypot(self.state[1, 0], self.state[1, 1]))
+
+    def uncertainty_m(self, time_s: float, cfg: TrackerConfig) -> float:
+        """``uncertainty_sigmas`` x the growth of the position sigma predicted from the last
+        update to ``time_s`` (``F P Fᵀ + Q``'s position entry less ``P``'s), capped."""
+        dt = max(0.0, time_s - self.time_s)
+        if dt == 0.0 or cfg.uncertainty_sigmas == 0.0:
+            return 0.0
+        p_pp, p_pv, p_vv = self.cov[0, 0], self.cov[0, 1], self.cov[1, 1]
+        grown = 2.0 * dt * p_pv + dt * dt * p_vv + cfg.accel_noise_m2_s3 * dt**3 / 3.0
+        sigma = math.sqrt(max(0.0, p_pp + grown)) - math.sqrt(max(0.0, p_pp))
+        return min(cfg.max_uncertainty_m, cfg.uncertainty_sigmas * max(0.0, sigma))
 
     def step(
         self, time_s: float, pos: np.ndarray, vel: np.ndarray | None, cfg: TrackerConfig
@@ -313,7 +374,7 @@ class Tracker:
         # AIS static data (dimensions) arrives in other messages than positions: keep the last.
         old_radius_m, _, updates = self._meta.get(track_id, (cfg.default_radius_m, source, 0))
         filt = self._filters.get(track_id)
-        if filt is not None and time_s - filt.time_s > cfg.max_age_s:
+        if filt is not None and time_s - filt.time_s > cfg.max_age_for(filt.speed_m_s()):
             filt = None  # stale: a fresh start beats filtering across a long gap
         if filt is None:
             self._filters[track_id] = _Filter(time_s, pos, vel, cfg)
@@ -346,9 +407,13 @@ class Tracker:
         """The track at its last update, or ``None``."""
         return self._track(track_id) if track_id in self._filters else None
 
+    def _live(self, f: _Filter, now_s: float) -> bool:
+        return now_s - f.time_s <= self.config.max_age_for(f.speed_m_s())
+
     def expire(self, now_s: float) -> list[TrackId]:
-        """Drop tracks not updated for more than ``max_age_s``; returns their ids."""
-        stale = [i for i, f in self._filters.items() if now_s - f.time_s > self.config.max_age_s]
+        """Drop tracks not updated for more than ``max_age_s`` (``stationary_max_age_s`` for
+        a vessel at anchor); returns their ids."""
+        stale = [i for i, f in self._filters.items() if not self._live(f, now_s)]
         for i in stale:
             del self._filters[i]
             del self._meta[i]
@@ -366,7 +431,8 @@ class Tracker:
             dt = now_s - f.time_s
             x = float(f.state[0, 0] + f.state[1, 0] * dt) - float(p_o[0])
             y = float(f.state[0, 1] + f.state[1, 1] * dt) - float(p_o[1])
-            clearance.append((math.hypot(x, y) - self._meta[i][0], i))
+            radius = self._meta[i][0] + f.uncertainty_m(now_s, cfg)
+            clearance.append((math.hypot(x, y) - radius, i))
         far = [i for c, i in clearance if not c <= cfg.max_range_m]  # NaN counts as far
         near = [(c, i) for c, i in clearance if c <= cfg.max_range_m]
         if len(near) > cfg.max_tracks:
@@ -394,10 +460,11 @@ class Tracker:
         * ``id``: by id (the default without ``own_xy``).
         Stale tracks are skipped, not removed: call ``expire`` for that.
         """
+        cfg = self.config
         live = [
-            self._track(i).at(now_s)
+            replace(self._track(i).at(now_s), uncertainty_m=f.uncertainty_m(now_s, cfg))
             for i, f in self._filters.items()
-            if now_s - f.time_s <= self.config.max_age_s
+            if self._live(f, now_s)
         ]
         self.last_sorted = len(live)
         if own_xy is None or order == "id":
@@ -405,7 +472,7 @@ class Tracker:
         p_o = np.asarray(own_xy, dtype=float).reshape(2)
         v_o = np.zeros(2) if own_v_enu is None else np.asarray(own_v_enu, float).reshape(2)
         if order == "distance":
-            return sorted(live, key=lambda t: float(np.hypot(*(t.xy - p_o))) - t.radius_m)
+            return sorted(live, key=lambda t: float(np.hypot(*(t.xy - p_o))) - t.clearance_radius_m)
         if order == "risk":
             return sorted(live, key=lambda t: self._risk_key(t, p_o, v_o))
         raise ValueError(f"order: must be 'distance', 'risk' or 'id', got {order!r}")
@@ -415,7 +482,7 @@ class Tracker:
         # Range² is convex in time, so the closest approach within [0, H] is at clip(tcpa).
         t_s = min(tcpa_s, self.config.risk_horizon_s)
         gap = (track.xy + track.v_enu * t_s) - (p_o + v_o * t_s)
-        return float(np.hypot(*gap)) - track.radius_m, t_s
+        return float(np.hypot(*gap)) - track.clearance_radius_m, t_s
 
 
 def predict_all(tracks: Sequence[Track], times_s: ArrayLike) -> np.ndarray:

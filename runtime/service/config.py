@@ -48,7 +48,8 @@ file (profile, signing key, tlog, log) are relative to the config file's directo
     [safety]
     min_separation_m = 3.0           # hull-to-hull clearance from other vessels
     max_telemetry_age_s = 0.3        # older position/attitude -> neutral (see below)
-    ais_max_age_s = 10.0             # forget an AIS contact not heard for this long
+    ais_max_age_s = 45.0             # forget an AIS report older than this (tslc-dated;
+                                     # Rover re-sends each vessel every 30 s; at anchor 240 s)
     [filter]                         # runtime/control/state_filter.py: GPS position smoothing
     position_gain = 0.15             # weight of each new fix (1.0 = raw GLOBAL_POSITION_INT)
     [current]                        # runtime/control/estimator.py: water current for the MPC
@@ -226,7 +227,7 @@ class Mission:
 class SafetyConfig:
     min_separation_m: float = DEFAULT_MIN_SEPARATION_M
     max_telemetry_age_s: float = 0.3
-    ais_max_age_s: float = 10.0
+    ais_max_age_s: float = 45.0
     #: After the last solved plan, how long a decaying replay of it may be sent (solver
     #: fallback, overrunning step) before neutral (issue 13 item 2).
     fallback_horizon_s: float = 1.0

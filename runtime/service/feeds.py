@@ -109,20 +109,55 @@ class MissionFeed:
 # --- obstacles -------------------------------------------------------------------------
 
 
+#: No AIS_VESSEL this long after the first traffic request is worth a log line: Rover sends
+#: one only with AIS_TYPE set and an AIS receiver that hears something; an unchanged vessel
+#: is re-sent every 30 s.
+AIS_SILENCE_S = 60.0
+
+
 class Traffic:
-    """AIS contacts (``Telemetry.traffic``) → :class:`Tracker` → controller :class:`Vessel`s."""
+    """AIS contacts (``Telemetry.traffic``) → :class:`Tracker` → controller :class:`Vessel`s.
+
+    Each contact is dated by its report (``tslc``); a track's radius handed to the planner is
+    :attr:`~seadrone.runtime.control.tracks.Track.clearance_radius_m` (the hull plus the
+    uncertainty grown since that report). When no AIS_VESSEL has come ``AIS_SILENCE_S``
+    after the first call it says so once in the log (``ais`` event): the vehicle has no AIS
+    configured (AIS_TYPE 0), no receiver, or nothing in range."""
 
     def __init__(self, telemetry: Telemetry, max_age_s: float) -> None:
         self.telemetry = telemetry
         self.max_age_s = max_age_s
         self.tracker = Tracker(TrackerConfig(max_age_s=max_age_s))
         self._ingested_s: dict[int, float] = {}
+        self._first_s: float | None = None
+        self._said_silent = False
+        self._said_heard = False
+
+    def _say_ais_state(self, now_s: float) -> None:
+        if self._first_s is None:
+            self._first_s = now_s
+        heard = self.telemetry.ais_messages > 0
+        if heard and not self._said_heard:
+            self._said_heard = True
+            emit(logging.INFO, "ais", "AIS traffic: first AIS_VESSEL received", ok=True)
+        elif not heard and not self._said_silent and now_s - self._first_s >= AIS_SILENCE_S:
+            self._said_silent = True
+            emit(
+                logging.WARNING,
+                "ais",
+                f"no AIS_VESSEL in {AIS_SILENCE_S:g} s: the vehicle has no AIS configured "
+                "(AIS_TYPE 0), no AIS receiver, or nothing in range; the COLREG layer sees no "
+                "traffic",
+                ok=False,
+            )
 
     def vessels(self, now_s: float, own_xy: tuple[float, float], slots: int) -> list[Vessel]:
         """The nearest ``slots`` vessels. Bounded work per step, whatever arrives (issue 13):
         the telemetry holds at most ``2 x TelemetrySettings.max_ais_contacts`` contacts, the
         tracker is pruned to its nearest ``TrackerConfig.max_tracks`` within ``max_range_m``
         every step, and only reports not yet folded in are ingested."""
+        if not self._said_heard:
+            self._say_ais_state(now_s)
         ingested: dict[int, float] = {}
         for c in self.telemetry.traffic(now_s, self.max_age_s):
             seen_s = self._ingested_s.get(c.mmsi, -math.inf)
@@ -140,7 +175,9 @@ class Traffic:
         self.tracker.prune(now_s, own_xy)
         tracks = self.tracker.tracks(now_s, own_xy, order="distance")[:slots]
         # The MMSI goes along so the COLREG planner keeps each vessel's role by identity.
-        return [Vessel(t.x_m, t.y_m, t.vx_m_s, t.vy_m_s, t.radius_m, id=t.id) for t in tracks]
+        return [
+            Vessel(t.x_m, t.y_m, t.vx_m_s, t.vy_m_s, t.clearance_radius_m, id=t.id) for t in tracks
+        ]
 
 
 class CurrentFeed:

@@ -79,7 +79,8 @@ def test_prediction_matches_constant_velocity_truth() -> None:
 
 
 def test_stale_tracks_expire_after_max_age() -> None:
-    tracker = Tracker(TrackerConfig(max_age_s=10.0))
+    # (a vessel at rest would live stationary_max_age_s: test_ais_age.py)
+    tracker = Tracker(TrackerConfig(max_age_s=10.0, stationary_max_age_s=10.0))
     for t in range(6):
         tracker.ingest(EnuObservation("quiet", float(t), 0.0, 0.0))
     for t in range(21):
