@@ -148,6 +148,15 @@ class SerialTransport:
         return self._port
 
 
+def _resolve(host: str) -> str:
+    """An IPv4 address for ``host``; a name that does not resolve stays as it is (it then
+    matches no datagram's address: nobody is heard, rather than anybody)."""
+    try:
+        return socket.gethostbyname(host)
+    except OSError:
+        return host
+
+
 class UdpTransport:
     """UDP datagrams. ``listen=True`` binds HOST:PORT and answers its peer (``udpin``);
     ``listen=False`` sends to HOST:PORT from an ephemeral port (``udpout``).
@@ -185,7 +194,7 @@ class UdpTransport:
         for item in allowed:
             host, _, port = item.rpartition(":") if ":" in item else (item, "", "")
             parsed.append((host, int(port)) if port.isdigit() else (item, None))
-        self._allowed = tuple((socket.gethostbyname(h) if h else h, p) for h, p in parsed)
+        self._allowed = tuple((_resolve(h), p) for h, p in parsed)
 
     @property
     def peer(self) -> tuple[str, int] | None:

@@ -129,3 +129,15 @@ def test_configured_peers_are_the_only_ones_heard():
         link.close()
         vehicle.close()
         other.close()
+
+
+def test_a_configured_peer_name_that_does_not_resolve_hears_nobody():
+    link = _link(udpin_peers=("no-such-host.invalid",))
+    vehicle = _sock()
+    try:
+        _exchange(link, vehicle, _vehicle_heartbeat())
+        assert not link.vehicle().alive
+        assert link.send(companion_heartbeat()) is False
+    finally:
+        link.close()
+        vehicle.close()
