@@ -20,6 +20,7 @@ for where in Rover's source each effect comes from):
   ``RC_OVERRIDE_TIME`` (0 < t ≤ 1.5 s less the slew) hands the channels back to the receiver.
   A slew (``MOT_SLEWRATE`` s %/s) adds up to 100/s seconds to either. ``FS_GCS_ENABLE`` is the
   backstop (after ``FS_GCS_TIMEOUT``); off is a warning;
+* **AIS** — ``AIS_TYPE`` 0 (Rover's default) is a warning: no AIS_VESSEL, no traffic;
 * **the GCS id** — overrides are accepted only from ``SYSID_MYGCS`` (4.5/4.6) or
   ``MAV_GCS_SYSID`` (4.7); it must be the runtime's ``source_system``.
 
@@ -129,14 +130,14 @@ class VehicleCheck:
 
 _THRUST = ("PILOT_STEER_TYPE", "MOT_SLEWRATE", "MOT_THR_MAX", "MOT_THR_MIN", "MOT_THST_EXPO")
 _FAILSAFE: tuple[str, ...] = ("RC_OVERRIDE_TIME", "FS_THR_ENABLE", "FS_TIMEOUT", "FS_ACTION")
-_FAILSAFE += ("FS_GCS_ENABLE", "FS_GCS_TIMEOUT")
+_FAILSAFE += ("FS_GCS_ENABLE", "FS_GCS_TIMEOUT", "AIS_TYPE")
 _RC = tuple(
     f"RC{n}_{k}" for n in (PORT_RC, STARBOARD_RC) for k in ("MIN", "TRIM", "MAX", "DZ", "REVERSED")
 )
 _FUNCTIONS = tuple(f"SERVO{n}_FUNCTION" for n in range(1, SERVO_OUTPUTS + 1))
 _SERVO_RANGE = ("MIN", "TRIM", "MAX", "REVERSED")
 #: Parameters whose absence is a warning only (not on every firmware / not critical).
-_OPTIONAL = {"MOT_THR_MIN", "MOT_THST_EXPO", "FS_GCS_TIMEOUT"}
+_OPTIONAL = {"MOT_THR_MIN", "MOT_THST_EXPO", "FS_GCS_TIMEOUT", "AIS_TYPE"}
 
 
 def _throttle_outputs(found: Mapping[str, float]) -> list[int]:
@@ -466,6 +467,18 @@ def check_vehicle_params(
         else:
             add("FS_GCS_ENABLE", Severity.PASS, "1", f"GCS failsafe{after} (backstop)")
     missing("FS_GCS_TIMEOUT", _fmt(rec["FS_GCS_TIMEOUT"]))
+    # --- AIS: without it the COLREG layer sees no traffic (a warning: not every sea has any)
+    if not missing("AIS_TYPE", "1 (an AIS receiver)"):
+        v = found["AIS_TYPE"]
+        if v == 0.0:
+            add(
+                "AIS_TYPE",
+                Severity.WARN,
+                "1 (an AIS receiver, NMEA)",
+                "no AIS configured: Rover sends no AIS_VESSEL, the COLREG layer sees no traffic",
+            )
+        else:
+            add("AIS_TYPE", Severity.PASS, "1", "AIS receiver configured")
     # --- the GCS id ---
     names = [n for n in GCS_SYSID_NAMES if n in found]
     if not names:

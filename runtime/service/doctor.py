@@ -502,6 +502,8 @@ def vehicle_check_checks(
     rec = RECOMMENDED_ARDUPILOT_PARAMS
     checks: list[Check] = []
     for v in result.verdicts:
+        if v.name == "AIS_TYPE":
+            continue  # the AIS line (check_ais) says it, with whether AIS_VESSEL arrives
         status = Status(v.severity.value)
         found = "not answered" if v.found is None else f"is {_fmt(v.found)}"
         if status is Status.PASS:

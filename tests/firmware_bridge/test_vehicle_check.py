@@ -58,8 +58,10 @@ def test_the_stub_at_rovers_defaults_fails_naming_pilot_steer_type_and_the_servo
     line = v["PILOT_STEER_TYPE"].line()
     assert line.startswith("PILOT_STEER_TYPE is 0, needs 1") and "steering" in line
     assert result.summary().startswith("vehicle parameters unfit: PILOT_STEER_TYPE is 0")
-    # FS_GCS_ENABLE 0 (Rover's default) is a warning: a backstop, not what stops the boat
+    # FS_GCS_ENABLE 0 (Rover's default) is a warning: a backstop, not what stops the boat;
+    # AIS_TYPE 0 too: no traffic for the COLREG layer
     assert v["FS_GCS_ENABLE"].severity is Severity.WARN
+    assert v["AIS_TYPE"].severity is Severity.WARN and "no AIS configured" in v["AIS_TYPE"].why
 
 
 @pytest.mark.parametrize("firmware", ["4.5", "4.6", "4.7"])
@@ -77,7 +79,8 @@ def test_the_stub_with_the_recommended_parameters_passes(firmware):
 
 def test_recommended_parameters_alone_are_enough():
     found = {**defaults(), **RECOMMENDED_ARDUPILOT_PARAMS}
-    assert check_vehicle_params(found, PWM, 255).ok
+    r = check_vehicle_params(found, PWM, 255)
+    assert r.ok and r.names(Severity.WARN) == ("AIS_TYPE",)  # the AIS receiver is hardware
 
 
 def test_throttle_left_right_on_other_outputs_pass_and_their_ranges_are_checked():
@@ -97,7 +100,7 @@ def test_rc_calibration_against_the_profiles_pwm_map():
     assert rc_scaling_error(found, 1, PWM) == 0.0
     found["RC1_TRIM"] = 1501  # one microsecond: a warning (< 0.5 %)
     r = check_vehicle_params(found, PWM, 255)
-    assert r.ok and r.names(Severity.WARN) == ("RC1_TRIM",)
+    assert r.ok and r.names(Severity.WARN) == ("RC1_TRIM", "AIS_TYPE")
     found["RC1_MAX"] = 2000  # full ahead becomes 80 %
     r = check_vehicle_params(found, PWM, 255)
     assert not r.ok and set(r.names()) == {"RC1_TRIM", "RC1_MAX"}
@@ -141,7 +144,7 @@ def test_a_modelled_slew_passes_if_it_still_stops_in_time():
 def test_fs_action_nothing_and_no_gcs_failsafe_warn():
     found = {**defaults(), **RECOMMENDED_ARDUPILOT_PARAMS, "FS_ACTION": 0, "FS_GCS_ENABLE": 0}
     r = check_vehicle_params(found, PWM, 255)
-    assert r.ok and set(r.names(Severity.WARN)) == {"FS_ACTION", "FS_GCS_ENABLE"}
+    assert r.ok and set(r.names(Severity.WARN)) == {"FS_ACTION", "FS_GCS_ENABLE", "AIS_TYPE"}
 
 
 def test_an_unanswered_parameter_fails_and_4_7_names_are_asked_when_the_old_ones_are_not():
