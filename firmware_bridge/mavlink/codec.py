@@ -63,7 +63,7 @@ class _Sink:
         self.last = bytes(data)
 
 
-class _VerifyFirstMAVLink(MAVLink):  # type: ignore[misc]
+class _VerifyFirstMAVLink(MAVLink):  # type: ignore[misc,valid-type]
     """pymavlink's MAVLink with the signature checked before any stream state moves.
 
     pymavlink's ``check_signature`` records a frame's timestamp for its stream (link id,
