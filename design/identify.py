@@ -738,18 +738,18 @@ def report_lines(fit: FitResult, truth: Mapping[str, float] | None = None) -> li
         ci = "fixed" if e.fixed else f"{e.ci95:.3g}"
         row = f"{name:26s} {e.value:10.4g} {ci:>9s} {e.base:9.4g}"
         if truth is not None and name in truth:
-            t = truth[name]
-            err = f"{100 * (e.value / t - 1):+.1f}%" if t else "n/a"
-            row += f" {t:9.4g} {err:>7s}"
+            tr = truth[name]
+            err = f"{100 * (e.value / tr - 1):+.1f}%" if tr else "n/a"
+            row += f" {tr:9.4g} {err:>7s}"
         mark = "" if e.identifiable or e.fixed else "  NOT IDENTIFIABLE"
         lines.append(row + mark + (f"  ({e.note})" if e.note else ""))
-    for key, (q, ci) in fit.ratios.items():
-        row = f"{key:26s} {q:10.4g} {ci:9.3g} {'':9s}"
+    for key, (q, q_ci) in fit.ratios.items():
+        row = f"{key:26s} {q:10.4g} {q_ci:9.3g} {'':9s}"
         if truth is not None:
             a, b = key.split("/")
             if a in truth and b in truth and truth[b]:
-                t = truth[a] / truth[b]
-                row += f" {t:9.4g} {100 * (q / t - 1):+6.1f}%"
+                tq = truth[a] / truth[b]
+                row += f" {tq:9.4g} {100 * (q / tq - 1):+6.1f}%"
         lines.append(row + "  (ratio: identified)")
     for log, (ce, cn) in fit.currents_enu_m_s.items():
         lines.append(
