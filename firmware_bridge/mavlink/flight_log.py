@@ -185,14 +185,15 @@ def read_step_log(path: str | Path, profile: VesselProfile) -> FlightLog:
             continue
         t = float(rec["t_s"])
         if rec.get("pwm_us") is not None:
-            cmd.append((t, *_thrust(profile, tuple(rec["pwm_us"]))))  # type: ignore[arg-type]
+            pw = rec["pwm_us"]
+            cmd.append((t, *_thrust(profile, (float(pw[0]), float(pw[1])))))
         fix = rec.get("fix_xy")
         if fix is None:
             continue
         if "ground_enu_m_s" in rec:  # a manoeuvre's record: raw measurements and their ages
             tf = t - float(rec.get("fix_age_s", 0.0))
             ta = t - float(rec.get("att_age_s", 0.0))
-            tv = t - float(rec.get("vel_age_s", rec.get("fix_age_s", 0.0)))
+            tv = t - float(rec.get("vel_age_s", rec.get("fix_age_s")) or 0.0)
             ve, vn = rec["ground_enu_m_s"]
             yaw, r = float(rec["yaw_rad"]), float(rec["r_rad_s"])
         else:  # seadrone run: u, v through the water; over ground add the logged current

@@ -71,7 +71,7 @@ def perturbed_profile(
 ) -> VesselProfile:
     """``base`` with every model parameter moved by up to +-``spread`` (module docstring)."""
     rng = np.random.default_rng(seed)
-    changes: dict[str, float] = {}
+    changes: dict[str, Any] = {}
     for f, (_, ref) in PERTURBED_FIELDS.items():
         v = float(getattr(base, f))
         if v != 0.0:
