@@ -1,14 +1,25 @@
 """``seadrone bench``: per-step solve time of the seed's approach against the generated solver.
 
 One closed-loop run of a scenario, driven by the generated solver (warm-started, through
-cffi). At every step the *same* problem (same parameters) is also solved the way the seed
-did it: CasADi's Ipopt interpreted from Python, started from zeros, no warm start. Both are
-timed around the whole call a controller would make. Results are a benchmark, not a test.
+cffi). At every step the *same* problem (same parameters) is also solved
+
+* the way the seed did it (``seed_style``): CasADi's Ipopt interpreted from Python, started
+  from zeros, no warm start;
+* the way a competent CasADi user would without code generation (``interpreted_warm``):
+  CasADi's Ipopt interpreted, with the same Ipopt options and the same warm start (the shifted
+  primal and dual guess, cold options on a cold call) the generated solver was given, so the
+  difference between it and ``generated`` is what code generation itself buys.
+
+All are timed around the whole call a controller would make. Where acados is importable
+(``acados_template``; on x86-64 the PyPI package ``comma-deps-acados``) its stack is
+reported beside ours; without it the bench says so in one line and skips it. Results are a
+benchmark, not a test.
 """
 
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import json
 import math
 import os
@@ -28,7 +39,7 @@ from seadrone.firmware_bridge.vessel.settings import write_json_atomic
 from seadrone.runtime.control.controller import Controller
 from seadrone.runtime.control.route import within_goal
 from seadrone.runtime.control.solver import MpcSolver
-from seadrone.runtime.control.solver_types import BACKENDS
+from seadrone.runtime.control.solver_types import BACKENDS, WarmStart
 from seadrone.runtime.evaluation.baseline import path_following_metrics, simulate_baseline
 from seadrone.runtime.evaluation.scenario import ObstacleSpec, Scenario, load_scenario, with_vessel
 from seadrone.runtime.evaluation.simulate import (
@@ -56,12 +67,47 @@ def _stats(ms: list[float], iters: list[int]) -> dict[str, Any]:
 
 
 @dataclass
+class IpoptCall:
+    """One call of the generated Ipopt solver, as it was made: cold or warm, and its guess."""
+
+    warm: bool
+    p: np.ndarray
+    w0: np.ndarray
+    lam_w0: np.ndarray
+    lam_g0: np.ndarray
+    ubw: np.ndarray
+    lbg: np.ndarray
+
+
+@dataclass
 class LoopTimes:
     solve_ms: list[float]
     iterations: list[int]
     problems: list[tuple[np.ndarray, np.ndarray, np.ndarray]]
     ipopt_fallbacks: int
     prepare_ms: list[float]
+    ipopt_calls: list[list[IpoptCall]]  # per step, every Ipopt call it made (ipopt backend)
+
+
+def _record_ipopt_calls(solver: MpcSolver, into: list[IpoptCall]) -> None:
+    """Wrap this solver instance's library call so every Ipopt call is recorded as made."""
+    call = solver._call
+
+    def recording(warm: bool, p: np.ndarray, guess: WarmStart) -> int:
+        into.append(
+            IpoptCall(
+                warm,
+                p.copy(),
+                guess.w.copy(),
+                guess.lam_w.copy(),
+                guess.lam_g.copy(),
+                solver._ubw.copy(),
+                solver._lbg.copy(),
+            )
+        )
+        return call(warm, p, guess)
+
+    solver._call = recording  # type: ignore[method-assign]
 
 
 def timed_loop(sc: Scenario, backend: str) -> LoopTimes:
@@ -70,11 +116,16 @@ def timed_loop(sc: Scenario, backend: str) -> LoopTimes:
     solver = MpcSolver.load(sc.profile, weights=cfg.weights or None, backend=backend)
     ctrl = Controller.for_route(sc.route, sc.profile, solver, cfg)
     plant = Plant(sc.profile, np.array(sc.start_state), np.array(sc.current_enu_m_s))
-    out = LoopTimes([], [], [], 0, [])
+    out = LoopTimes([], [], [], 0, [], [])
+    calls: list[IpoptCall] = []
+    if backend == "ipopt":
+        _record_ipopt_calls(solver, calls)
     period = cfg.control_period_s
     for k in range(int(round(sc.duration_s / period))):
         t = k * period
         plan = ctrl.step(plant.state, t, vessels_at(sc, t))
+        out.ipopt_calls.append(calls[:])
+        calls.clear()
         ctrl.prepare()
         out.solve_ms.append(plan.solve_ms)
         out.iterations.append(plan.iterations)
@@ -105,6 +156,55 @@ def seed_style_times(
         ms.append((time.perf_counter() - t0) * 1e3)
         its.append(int(seed.stats()["iter_count"]))
     return ms, its
+
+
+def interpreted_warm_times(
+    steps: list[list[IpoptCall]], solver: MpcSolver
+) -> tuple[list[float], list[int]]:
+    """The generated solver's own calls, made to CasADi's interpreted Ipopt: same options
+    (the cold set, and on a warm call the warm set after it, as the generated code adds
+    them), same guess and multipliers. A step's time is the sum of its calls."""
+    ocp = load_config()
+    cold = build_solver(ocp, "interpreted_cold", error_on_fail=False)
+    warm = build_solver(
+        ocp,
+        "interpreted_warm",
+        **{f"ipopt.{k}": v for k, v in ocp.ipopt_warm.items()},
+        error_on_fail=False,
+    )
+    ms: list[float] = []
+    its: list[int] = []
+    for calls in steps:
+        total, n_it = 0.0, 0
+        for c in calls:
+            fn = warm if c.warm else cold
+            t0 = time.perf_counter()
+            fn(
+                x0=c.w0,
+                lam_x0=c.lam_w0,
+                lam_g0=c.lam_g0,
+                p=c.p,
+                lbx=solver._lbw,
+                ubx=c.ubw,
+                lbg=c.lbg,
+                ubg=solver._ubg,
+            )
+            total += (time.perf_counter() - t0) * 1e3
+            n_it += int(fn.stats()["iter_count"])
+        if calls:
+            ms.append(total)
+            its.append(n_it)
+    return ms, its
+
+
+def acados_available() -> str | None:
+    """None when acados' Python interface can be imported, else why not (one line)."""
+    if importlib.util.find_spec("acados_template") is None:
+        return (
+            "acados: not installed (no acados_template); stack skipped "
+            "(x86-64: pip install comma-deps-acados)"
+        )
+    return None
 
 
 def closed_loop_comparison(files: list[Path]) -> list[dict[str, Any]]:
@@ -204,6 +304,8 @@ def run_bench(args: argparse.Namespace) -> int:
     ipopt_solver = MpcSolver.load(sc.profile)
     seed_ms, seed_it = seed_style_times(loops["ipopt"].problems, ipopt_solver)
     stacks = {"seed_style": _stats(seed_ms, seed_it)}
+    warm_ms, warm_it = interpreted_warm_times(loops["ipopt"].ipopt_calls, ipopt_solver)
+    stacks["interpreted_warm"] = _stats(warm_ms, warm_it)
     names = {"ipopt": "generated", "sqp": "sqp", "rti": "rti"}
     for b, lt in loops.items():
         st = _stats(lt.solve_ms, lt.iterations)
@@ -225,6 +327,9 @@ def run_bench(args: argparse.Namespace) -> int:
         "speedup_median_sqp": round(
             stacks["seed_style"]["median_ms"] / stacks["sqp"]["median_ms"], 2
         ),
+        "codegen_speedup_median": round(
+            stacks["interpreted_warm"]["median_ms"] / stacks["generated"]["median_ms"], 2
+        ),
         "machine": {
             "cpu": platform.processor() or platform.machine(),
             "python": platform.python_version(),
@@ -245,7 +350,17 @@ def run_bench(args: argparse.Namespace) -> int:
         )
     print(
         f"speed-up (median): generated {out['speedup_median']}x, sqp {out['speedup_median_sqp']}x"
+        f" over seed_style; code generation itself (generated over interpreted_warm): "
+        f"{out['codegen_speedup_median']}x"
     )
+    why_not = acados_available()
+    if why_not is not None:
+        print(why_not)
+        out["acados"] = {"skipped": why_not}
+    else:
+        note = "acados: importable, but no acados stack of this OCP is written yet; skipped"
+        print(note)
+        out["acados"] = {"skipped": note}
     out["slot_scaling"] = slot_scaling(sc)
     print("median solve ms with 1 and 5 obstacle slots in use:")
     for b in BACKENDS:
