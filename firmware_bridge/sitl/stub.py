@@ -88,6 +88,7 @@ from seadrone.firmware_bridge.vessel.frames import (
     GeodeticOrigin,
     course_rad_to_yaw_rad,
     enu_to_geodetic,
+    geodetic_to_enu_m,
     ground_velocity_from_body,
     yaw_enu_to_ned_rad,
     yaw_rad_to_course_rad,
@@ -115,11 +116,22 @@ DEFAULT_STUB_RATES_HZ: Mapping[int, float] = {
     _MSG.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW: 2.0,
     # Rover: AIS_VESSEL is in the ADSB stream, default rate 0 (sent only when requested).
     _MSG.MAVLINK_MSG_ID_AIS_VESSEL: 0.0,
+    # GCS_Common.cpp / Rover's GCS_MAVLink_Rover.cpp stream tables: GPS_RAW_INT in
+    # EXTENDED_STATUS, VFR_HUD in EXTRA2 (SRn_EXT_STAT / SRn_EXTRA2, 1 Hz by default);
+    # HOME_POSITION only on request (GET_HOME_POSITION, REQUEST_MESSAGE 242) or interval.
+    _MSG.MAVLINK_MSG_ID_GPS_RAW_INT: 1.0,
+    _MSG.MAVLINK_MSG_ID_VFR_HUD: 1.0,
+    _MSG.MAVLINK_MSG_ID_HOME_POSITION: 0.0,
+    _MSG.MAVLINK_MSG_ID_MISSION_CURRENT: 0.0,
 }
 
 # REQUEST_DATA_STREAM (MAVProxy sends it on connect): stream group -> messages.
 _DATA_STREAMS: Mapping[int, tuple[int, ...]] = {
-    _MSG.MAV_DATA_STREAM_EXTENDED_STATUS: (_MSG.MAVLINK_MSG_ID_SYS_STATUS,),
+    _MSG.MAV_DATA_STREAM_EXTENDED_STATUS: (
+        _MSG.MAVLINK_MSG_ID_SYS_STATUS,
+        _MSG.MAVLINK_MSG_ID_GPS_RAW_INT,
+    ),
+    _MSG.MAV_DATA_STREAM_EXTRA2: (_MSG.MAVLINK_MSG_ID_VFR_HUD,),
     _MSG.MAV_DATA_STREAM_RC_CHANNELS: (_MSG.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW,),
     _MSG.MAV_DATA_STREAM_POSITION: (
         _MSG.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,
@@ -132,6 +144,29 @@ _DATA_STREAMS: Mapping[int, tuple[int, ...]] = {
 _ADSB_STREAM: tuple[int, ...] = (_MSG.MAVLINK_MSG_ID_AIS_VESSEL,)
 
 _FORCE_ARM_MAGIC = 21196
+#: Mission protocol types the stub stores: mission, fence, rally.
+_ITEM_TYPES = (
+    MISSION_TYPE_MISSION,
+    int(_MSG.MAV_MISSION_TYPE_FENCE),
+    int(_MSG.MAV_MISSION_TYPE_RALLY),
+)
+_GLOBAL_FRAMES = frozenset(
+    int(f)
+    for f in (
+        _MSG.MAV_FRAME_GLOBAL,
+        _MSG.MAV_FRAME_GLOBAL_RELATIVE_ALT,
+        _MSG.MAV_FRAME_GLOBAL_TERRAIN_ALT,
+    )
+)
+#: Rover modes whose Mode::set_desired_speed accepts DO_CHANGE_SPEED (mode_auto.cpp,
+#: mode_guided.cpp, mode_rtl.cpp, mode_smart_rtl.cpp, mode_loiter.cpp).
+_SPEED_MODES = (
+    RoverMode.AUTO,
+    RoverMode.GUIDED,
+    RoverMode.RTL,
+    RoverMode.SMART_RTL,
+    RoverMode.LOITER,
+)
 _FIRMWARE_VERSION = (4 << 24) | (5 << 16) | (7 << 8) | _MSG.FIRMWARE_VERSION_TYPE_OFFICIAL
 
 
@@ -306,6 +341,7 @@ class MissionReport:
 class _MissionUpload:
     count: int
     requester: tuple[int, int]
+    mission_type: int = MISSION_TYPE_MISSION
     items: list[MissionItem] = field(default_factory=list)
     requested_s: float = 0.0
     rerequests: int = 0
@@ -464,6 +500,16 @@ class SitlStub:
         self._next_open_wall_s = 0.0
         self._next_tick_wall_s: float | None = None
         self._mission: list[MissionItem] = [MissionItem(**d) for d in stored.get("mission", [])]
+        # Fence and rally points (mission_type 1, 2): MissionItemProtocol_Fence / _Rally,
+        # stored as sent (the stub neither enforces a fence nor uses rally points).
+        self._other_items: dict[int, list[MissionItem]] = {
+            int(k): [MissionItem(**d) for d in v] for k, v in stored.get("items", {}).items()
+        }
+        self._mission_current = 0  # AP_Mission's current command (MISSION_SET_CURRENT)
+        self._desired_speed_m_s: float | None = None  # DO_CHANGE_SPEED
+        # Home: where the boat was at power-up (AP_AHRS sets it at the first GPS fix); reset
+        # to the current location at arming (AP_Arming_Rover::arm), moved by DO_SET_HOME.
+        self._home: tuple[float, float, float] = self._here()
         self._mission_version = 0
         self._upload: _MissionUpload | None = None
         self._mission_reports: list[MissionReport] = []
@@ -759,6 +805,10 @@ class SitlStub:
             _MSG.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW: lambda: [self._servo_output()],
             _MSG.MAVLINK_MSG_ID_AIS_VESSEL: self._ais_vessel,
             _MSG.MAVLINK_MSG_ID_AUTOPILOT_VERSION: lambda: [self._autopilot_version()],
+            _MSG.MAVLINK_MSG_ID_GPS_RAW_INT: lambda: [self._gps_raw_int()],
+            _MSG.MAVLINK_MSG_ID_VFR_HUD: lambda: [self._vfr_hud()],
+            _MSG.MAVLINK_MSG_ID_HOME_POSITION: lambda: [self._home_position()],
+            _MSG.MAVLINK_MSG_ID_MISSION_CURRENT: lambda: [self._own_mission_current()],
         }
         builder = builders.get(msg_id)
         return builder() if builder is not None else []
@@ -853,6 +903,67 @@ class SitlStub:
             self._time_boot_ms(), y, x, 0.0, float(vn), float(ve), 0.0
         )
 
+    def _here(self) -> tuple[float, float, float]:
+        """The boat's true position (lat, lon deg; alt m)."""
+        x, y = float(self.plant.state[0]), float(self.plant.state[1])
+        return enu_to_geodetic(x, y, 0.0, self.world.origin)
+
+    def _gps_raw_int(self) -> Message:
+        # AP_GPS::send_mavlink_gps_raw: fix type 3 (3D), cog in cdeg, vel in cm/s.
+        x, y, _ = self._noisy_pose()
+        lat, lon, alt = enu_to_geodetic(x, y, 0.0, self.world.origin)
+        ve, vn = self._noisy_ground_velocity_enu()
+        speed = math.hypot(ve, vn)
+        cog = int(round(math.degrees(math.atan2(ve, vn)) * 100.0)) % 36000 if speed > 0.2 else 0
+        return _MSG.MAVLink_gps_raw_int_message(
+            int(self._time_s * 1e6),
+            _MSG.GPS_FIX_TYPE_3D_FIX,
+            int(round(lat * 1e7)),
+            int(round(lon * 1e7)),
+            int(round(alt * 1000.0)),
+            80,
+            120,
+            int(min(65534, round(speed * 100.0))),
+            cog,
+            14,
+        )
+
+    def _vfr_hud(self) -> Message:
+        # GCS_MAVLINK::send_vfr_hud (Rover: airspeed = groundspeed, throttle in %).
+        ve, vn = self._noisy_ground_velocity_enu()
+        speed = float(math.hypot(ve, vn))
+        _, _, yaw_enu = self._noisy_pose()
+        heading = int(round(math.degrees(yaw_enu_to_ned_rad(yaw_enu)))) % 360
+        pwm = self.world.profile.pwm  # throttle %: the mean ESC command (0 us: no pulses)
+        cmds = [pwm.command(us) if us > 0 else 0.0 for us in self._servo_us]
+        # GCS_MAVLINK::send_vfr_hud sends abs(vfr_hud_throttle()): uint16, 0..100
+        throttle = min(100, abs(int(round(50.0 * (cmds[0] + cmds[1])))))
+        return _MSG.MAVLink_vfr_hud_message(speed, speed, heading, throttle, 0.0, 0.0)
+
+    def _home_position(self) -> Message:
+        # GCS_MAVLINK::send_home_position: lat/lon degE7, alt mm, local NED of home about the
+        # EKF origin (the world origin here), q = (1, 0, 0, 0), approach vector 0.
+        lat, lon, alt = self._home
+        e, n, u = geodetic_to_enu_m(lat, lon, alt, self.world.origin)
+        return _MSG.MAVLink_home_position_message(
+            int(round(lat * 1e7)),
+            int(round(lon * 1e7)),
+            int(round(alt * 1000.0)),
+            float(n),
+            float(e),
+            float(-u),
+            [1.0, 0.0, 0.0, 0.0],
+            0.0,
+            0.0,
+            0.0,
+            int(self._time_s * 1e6),
+        )
+
+    def _own_mission_current(self) -> Message:
+        # GCS_MAVLINK::send_mission_current: the current command and the count less home.
+        total = max(0, len(self._mission) - 1)
+        return _MSG.MAVLink_mission_current_message(self._mission_current, total)
+
     def _servo_output(self) -> Message:
         servos = [int(self._outputs.get(n, 0)) for n in range(1, 17)]
         return _MSG.MAVLink_servo_output_raw_message(
@@ -876,6 +987,9 @@ class SitlStub:
             | _MSG.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
             | _MSG.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
             | _MSG.MAV_PROTOCOL_CAPABILITY_MISSION_INT
+            | _MSG.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT
+            | _MSG.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE
+            | _MSG.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY
         )
         return _MSG.MAVLink_autopilot_version_message(
             caps, _FIRMWARE_VERSION, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, self.system_id
@@ -907,6 +1021,8 @@ class SitlStub:
             "MISSION_REQUEST_LIST": self._on_mission_request_list,
             "MISSION_COUNT": self._on_mission_count,
             "MISSION_ITEM_INT": self._on_mission_item_int,
+            "MISSION_ITEM": self._on_mission_item_int,
+            "MISSION_SET_CURRENT": self._on_mission_set_current,
             "MISSION_REQUEST_INT": self._on_mission_request,
             "MISSION_REQUEST": self._on_mission_request,
             "MISSION_CLEAR_ALL": self._on_mission_clear_all,
@@ -972,6 +1088,39 @@ class SitlStub:
                 )
             )
             return int(_MSG.MAV_RESULT_ACCEPTED)
+        if command == _MSG.MAV_CMD_GET_HOME_POSITION:
+            self._send(self._home_position())
+            return int(_MSG.MAV_RESULT_ACCEPTED)
+        if command == _MSG.MAV_CMD_DO_SET_HOME:
+            # GCS_MAVLINK::handle_command_do_set_home: param1 1 = here, else lat/lon/alt
+            # (param5-7; COMMAND_INT: degE7); lat = lon = 0 is refused.
+            if p[0] == 1:
+                self._home = self._here()
+            else:
+                lat, lon = p[4], p[5]
+                if msg.get_type() == "COMMAND_INT":
+                    lat, lon = lat * 1e-7, lon * 1e-7
+                if (lat == 0 and lon == 0) or not (-90 <= lat <= 90 and -180 <= lon <= 180):
+                    return int(_MSG.MAV_RESULT_FAILED)
+                self._home = (float(lat), float(lon), float(p[6]))
+            self._send(self._home_position())
+            return int(_MSG.MAV_RESULT_ACCEPTED)
+        if command == _MSG.MAV_CMD_DO_CHANGE_SPEED:
+            # GCS_MAVLINK_Rover::handle_command_int_do_change_speed: Mode::set_desired_speed,
+            # which only the navigating modes accept; a negative speed is refused.
+            if p[1] < 0 or self._mode not in _SPEED_MODES:
+                return int(_MSG.MAV_RESULT_FAILED)
+            self._desired_speed_m_s = float(p[1])
+            return int(_MSG.MAV_RESULT_ACCEPTED)
+        if command == _MSG.MAV_CMD_MISSION_START:
+            # GCS_MAVLINK_Rover: MISSION_START = set_mode(AUTO), FAILED if that is refused.
+            if self._set_mode(int(RoverMode.AUTO)) != int(_MSG.MAV_RESULT_ACCEPTED):
+                return int(_MSG.MAV_RESULT_FAILED)
+            return int(_MSG.MAV_RESULT_ACCEPTED)
+        if command == _MSG.MAV_CMD_DO_SET_MISSION_CURRENT:
+            if not self._set_mission_current(int(p[0])):
+                return int(_MSG.MAV_RESULT_FAILED)
+            return int(_MSG.MAV_RESULT_ACCEPTED)
         if command in (_MSG.MAV_CMD_REQUEST_MESSAGE, _MSG.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES):
             msg_id = (
                 int(p[0])
@@ -1005,6 +1154,8 @@ class SitlStub:
             return int(_MSG.MAV_RESULT_FAILED)  # ArduPilot refuses arming in some modes
         if arm != self._armed:
             log.info("stub: %s", "armed" if arm else "disarmed")
+            if arm:  # AP_Arming_Rover::arm: home to the current location
+                self._home = self._here()
         self._armed = arm
         return int(_MSG.MAV_RESULT_ACCEPTED)
 
@@ -1080,6 +1231,10 @@ class SitlStub:
             {
                 "params": self._stored_params,
                 "mission": [dataclasses.asdict(m) for m in self._mission],
+                "items": {
+                    str(t): [dataclasses.asdict(m) for m in items]
+                    for t, items in self._other_items.items()
+                },
             },
         )
 
@@ -1121,9 +1276,40 @@ class SitlStub:
         for msg_id in ids:
             self._set_interval(msg_id, 1.0 / msg.req_message_rate if on else 0.0)
 
+    def _items(self, mission_type: int) -> list[MissionItem]:
+        if mission_type == MISSION_TYPE_MISSION:
+            return self._mission
+        return self._other_items.get(mission_type, [])
+
+    def _store(self, mission_type: int, items: list[MissionItem]) -> None:
+        if mission_type == MISSION_TYPE_MISSION:
+            self._mission = items
+            self._mission_current = 0
+            self._mission_version += 1
+        else:
+            self._other_items[mission_type] = items
+        self._save_storage()
+
+    def _on_mission_set_current(self, msg: Message) -> None:
+        # GCS_MAVLINK::handle_mission_set_current: AP_Mission::set_current_cmd, then
+        # MISSION_CURRENT (no MISSION_ACK).
+        if self._for_us(msg.target_system) and self._set_mission_current(int(msg.seq)):
+            self._send(self._own_mission_current())
+
+    def _set_mission_current(self, seq: int) -> bool:
+        if not 0 <= seq < len(self._mission):
+            return False
+        self._mission_current = seq
+        return True
+
+    def on_item_types(self) -> dict[int, list[MissionItem]]:
+        """Fence (1) and rally (2) items as uploaded (for tests)."""
+        with self._lock:
+            return {k: list(v) for k, v in self._other_items.items()}
+
     def _on_mission_request_list(self, msg: Message) -> None:
         if self._for_us(msg.target_system):
-            count = len(self._mission) if msg.mission_type == MISSION_TYPE_MISSION else 0
+            count = len(self._items(msg.mission_type)) if msg.mission_type in _ITEM_TYPES else 0
             self._send(
                 _MSG.MAVLink_mission_count_message(
                     msg.get_srcSystem(), msg.get_srcComponent(), count, msg.mission_type
@@ -1137,7 +1323,7 @@ class SitlStub:
         up.requested_s = self._time_s
         self._send(
             _MSG.MAVLink_mission_request_int_message(
-                up.requester[0], up.requester[1], len(up.items), MISSION_TYPE_MISSION
+                up.requester[0], up.requester[1], len(up.items), up.mission_type
             )
         )
 
@@ -1145,17 +1331,16 @@ class SitlStub:
         if not self._for_us(msg.target_system):
             return
         requester = (msg.get_srcSystem(), msg.get_srcComponent())
-        if msg.mission_type != MISSION_TYPE_MISSION:
+        if msg.mission_type not in _ITEM_TYPES:
             self._mission_ack(requester, int(_MSG.MAV_MISSION_UNSUPPORTED), msg.mission_type)
             return
         if msg.count == 0:
             self._upload = None
-            self._mission = []
-            self._mission_version += 1
-            self._save_storage()
+            self._store(int(msg.mission_type), [])
             self._mission_ack(requester, int(_MSG.MAV_MISSION_ACCEPTED), msg.mission_type)
             return
-        self._upload = _MissionUpload(int(msg.count), requester)  # a new count restarts
+        # a new count restarts
+        self._upload = _MissionUpload(int(msg.count), requester, int(msg.mission_type))
         self._request_item(self._upload)
 
     def _on_mission_item_int(self, msg: Message) -> None:
@@ -1164,19 +1349,27 @@ class SitlStub:
             return
         if (msg.get_srcSystem(), msg.get_srcComponent()) != up.requester:
             return
-        if msg.seq != len(up.items):
+        if msg.seq != len(up.items) or int(msg.mission_type) != up.mission_type:
             return  # a duplicate or out of order: the re-request asks again
-        up.items.append(MissionItem.from_message(msg))
+        if msg.get_type() == "MISSION_ITEM":
+            # Legacy float item (MissionItemProtocol::handle_mission_item: converted to INT;
+            # lat/lon as degrees in x/y for the global frames).
+            item = MissionItem.from_message(msg)
+            if item.frame in _GLOBAL_FRAMES:
+                item = dataclasses.replace(
+                    item, x=int(round(float(msg.x) * 1e7)), y=int(round(float(msg.y) * 1e7))
+                )
+        else:
+            item = MissionItem.from_message(msg)
+        up.items.append(item)
         up.rerequests = 0
         if len(up.items) < up.count:
             self._request_item(up)
             return
-        self._mission = up.items
-        self._mission_version += 1
-        self._save_storage()
+        self._store(up.mission_type, up.items)
         self._upload = None
-        log.info("stub: mission of %d items stored (v%d)", up.count, self._mission_version)
-        self._mission_ack(up.requester, int(_MSG.MAV_MISSION_ACCEPTED), MISSION_TYPE_MISSION)
+        log.info("stub: %d items of type %d stored", up.count, up.mission_type)
+        self._mission_ack(up.requester, int(_MSG.MAV_MISSION_ACCEPTED), up.mission_type)
 
     def _mission_upload_watch(self) -> None:
         up = self._upload
@@ -1185,7 +1378,7 @@ class SitlStub:
         if up.rerequests >= MISSION_REREQUESTS:
             log.warning("stub: mission upload abandoned at item %d", len(up.items))
             self._mission_ack(
-                up.requester, int(_MSG.MAV_MISSION_OPERATION_CANCELLED), MISSION_TYPE_MISSION
+                up.requester, int(_MSG.MAV_MISSION_OPERATION_CANCELLED), up.mission_type
             )
             self._upload = None
             return
@@ -1196,21 +1389,36 @@ class SitlStub:
         if not self._for_us(msg.target_system):
             return
         requester = (msg.get_srcSystem(), msg.get_srcComponent())
-        if msg.mission_type != MISSION_TYPE_MISSION or not 0 <= msg.seq < len(self._mission):
+        items = self._items(msg.mission_type) if msg.mission_type in _ITEM_TYPES else []
+        if not 0 <= msg.seq < len(items):
             self._mission_ack(requester, int(_MSG.MAV_MISSION_INVALID_SEQUENCE), msg.mission_type)
             return
-        # MISSION_REQUEST (legacy) is answered with MISSION_ITEM_INT too (ArduPilot: ITEM).
-        self._send(self._mission[msg.seq].to_message(*requester))
+        item = items[msg.seq]
+        if msg.get_type() == "MISSION_REQUEST":
+            # MissionItemProtocol::handle_mission_request: a legacy request gets a float
+            # MISSION_ITEM (degrees in x/y).
+            scale = 1e-7 if item.frame in _GLOBAL_FRAMES else 1.0
+            self._send(
+                _MSG.MAVLink_mission_item_message(
+                    requester[0], requester[1], item.seq, item.frame, item.command,
+                    item.current, item.autocontinue, item.param1, item.param2, item.param3,
+                    item.param4, item.x * scale, item.y * scale, item.z, msg.mission_type,
+                )
+            )  # fmt: skip
+            return
+        self._send(item.to_message(*requester, mission_type=msg.mission_type))
 
     def _on_mission_clear_all(self, msg: Message) -> None:
         if not self._for_us(msg.target_system):
             return
         requester = (msg.get_srcSystem(), msg.get_srcComponent())
-        if msg.mission_type == MISSION_TYPE_MISSION:
-            self._mission = []
+        if msg.mission_type in _ITEM_TYPES:
             self._upload = None
-            self._mission_version += 1
-            self._save_storage()
+            self._store(int(msg.mission_type), [])
+        elif msg.mission_type == _MSG.MAV_MISSION_TYPE_ALL:
+            self._upload = None
+            for t in _ITEM_TYPES:
+                self._store(t, [])
         self._mission_ack(requester, int(_MSG.MAV_MISSION_ACCEPTED), msg.mission_type)
 
     def _on_mission_progress(self, msg: Message) -> None:

@@ -1,0 +1,114 @@
+"""MAVSDK (the ``mavsdk`` PyPI package, 4.x: the native library in process) as a test peer
+of the stub at Rover's defaults, over UDP (issue 12 item 5): it must find an ArduPilot
+autopilot, upload and download a mission, read telemetry (position, GPS, home, heading),
+arm the boat and change its mode. Every MAVSDK call is blocking with its own timeouts;
+the waits here are generous bounds, not timing claims."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterator
+from typing import Any
+
+import pytest
+
+from seadrone.firmware_bridge.mavlink.ardupilot import RoverMode
+from seadrone.firmware_bridge.sitl.stub import StubSettings
+from seadrone.firmware_bridge.vessel.frames import SIMULATION_ORIGIN
+
+from .conftest import LOOPBACK, WAIT_S, quiet_world, wait_until
+
+mavsdk = pytest.importorskip("mavsdk", minversion="4")
+from mavsdk.plugins.action import Action  # noqa: E402
+from mavsdk.plugins.mission import Mission, MissionItem, MissionPlan  # noqa: E402
+from mavsdk.plugins.telemetry import FlightMode, Telemetry  # noqa: E402
+
+WAYPOINTS = [(63.4400, 10.4000), (63.4402, 10.4004), (63.4399, 10.4008)]
+
+
+@pytest.fixture
+def mavsdk_system(stubs) -> Iterator[tuple[Any, Any]]:
+    """A stub at Rover's defaults (no RC receiver: it boots into the radio failsafe, HOLD)
+    and a MAVSDK ground station connected to it."""
+    stub, port = stubs.udp(quiet_world(), StubSettings())
+    config = mavsdk.Configuration.create_with_component_type(mavsdk.ComponentType.GROUND_STATION)
+    instance = mavsdk.Mavsdk(config)
+    try:
+        assert instance.add_any_connection(f"udpout://{LOOPBACK}:{port}") == (
+            mavsdk.ConnectionResult.SUCCESS
+        )
+        system = instance.first_autopilot(WAIT_S)
+        assert system is not None, "MAVSDK found no autopilot"
+        yield stub, system
+    finally:
+        instance.destroy()
+        config.destroy()
+
+
+def test_mavsdk_sees_an_ardupilot_boat_and_reads_its_telemetry(mavsdk_system):
+    stub, system = mavsdk_system
+    assert system.autopilot_type() == mavsdk.Autopilot.ARDUPILOT
+    tel = Telemetry(system)
+    # GPS_RAW_INT (gps_info) and HOME_POSITION (home) come once MAVSDK has asked for them.
+    assert wait_until(lambda: tel.gps_info().fix_type >= 3), tel.gps_info()
+    assert wait_until(lambda: not math.isnan(tel.home().latitude_deg)), tel.home()
+    pos, home = tel.position(), tel.home()
+    origin = SIMULATION_ORIGIN
+    assert pos.latitude_deg == pytest.approx(origin.latitude_deg, abs=1e-5)
+    assert pos.longitude_deg == pytest.approx(origin.longitude_deg, abs=1e-5)
+    assert home.latitude_deg == pytest.approx(origin.latitude_deg, abs=1e-5)
+    assert 0.0 <= tel.heading().heading_deg < 360.0
+    assert not tel.armed()
+
+
+def test_mavsdk_uploads_and_downloads_a_mission(mavsdk_system):
+    stub, system = mavsdk_system
+    mission = Mission(system)
+    items = [
+        MissionItem(
+            latitude_deg=lat,
+            longitude_deg=lon,
+            relative_altitude_m=0.0,
+            is_fly_through=True,
+            acceptance_radius_m=3.0,
+        )
+        for lat, lon in WAYPOINTS
+    ]
+    mission.upload_mission(MissionPlan(items))
+    assert [(it.x, it.y) for it in stub.mission] == [
+        (round(lat * 1e7), round(lon * 1e7)) for lat, lon in WAYPOINTS
+    ]
+    back = mission.download_mission().mission_items
+    assert [(round(i.latitude_deg, 7), round(i.longitude_deg, 7)) for i in back] == WAYPOINTS
+    assert all(i.acceptance_radius_m == pytest.approx(3.0) for i in back)
+    mission.clear_mission()
+    assert wait_until(lambda: len(stub.mission) <= 1)
+
+
+def test_mavsdk_arms_the_boat_and_changes_its_mode(mavsdk_system):
+    stub, system = mavsdk_system
+    tel, action, mission = Telemetry(system), Action(system), Mission(system)
+    # Receiver-less at Rover's defaults: the radio failsafe's action (HOLD) comes FS_TIMEOUT
+    # after boot, once; wait for it so that it does not take the modes set below back.
+    assert wait_until(lambda: stub.failsafe_events and stub.mode == RoverMode.HOLD)
+    action.arm()
+    assert wait_until(lambda: stub.armed) and wait_until(lambda: tel.armed())
+    # AUTO needs a mission (ModeAuto::_enter): MAV_CMD_MISSION_START then switches to it.
+    mission.upload_mission(
+        MissionPlan(
+            [
+                MissionItem(latitude_deg=lat, longitude_deg=lon, relative_altitude_m=0.0)
+                for lat, lon in WAYPOINTS
+            ]
+        )
+    )
+    mission.start_mission()
+    assert wait_until(lambda: stub.mode == RoverMode.AUTO)
+    assert wait_until(lambda: tel.flight_mode() == FlightMode.MISSION)
+    action.hold()
+    assert wait_until(lambda: stub.mode == RoverMode.HOLD)
+    assert wait_until(lambda: tel.flight_mode() == FlightMode.HOLD)
+    action.return_to_launch()
+    assert wait_until(lambda: stub.mode == RoverMode.RTL)
+    action.disarm()
+    assert wait_until(lambda: not stub.armed)
