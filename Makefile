@@ -23,7 +23,7 @@ apt:
 $(VENV)/.installed: pyproject.toml | apt
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
-	$(PY) -m pip install -q -e ".[design,plot,dev]"
+	$(PY) -m pip install -q -e ".[design,plot,dev,mc]"
 	touch $@
 
 setup: apt $(VENV)/.installed
