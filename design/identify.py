@@ -84,6 +84,10 @@ _BOUNDS = {
     "thrust_gain": (0.3, 3.0),
 }
 STATES = ("x", "y", "yaw", "u", "v", "r")
+#: ``m33 r' = d dT - (m22 - m11) u v - (N_r + N_rr |r|) r``: scaling these four together
+#: changes the motion only through the Munk moment, a weak lever. When any two of them are
+#: collinear in the fit, all four are reported as ratios to the arm.
+YAW_SCALE_GROUP = ("m33_kg_m2", "yaw_linear_kg_m2_s", "yaw_quadratic_kg_m2", "arm_m")
 NS = 8
 
 
@@ -573,7 +577,8 @@ def _ratio_groups(
     """Parameters whose estimates are correlated beyond ``threshold`` move together (the
     yaw equation's scale, when the Munk moment is too weak a lever): each is marked not
     identifiable by itself and reported as a ratio to the group's reference (the thruster
-    arm when it is in the group, a length one can measure), with a delta-method interval."""
+    arm when it is in the group, a length one can measure), with a delta-method interval. A
+    group that touches :data:`YAW_SCALE_GROUP` takes in all of its free members."""
     n = len(free_names)
     seen: set[int] = set()
     out: dict[str, tuple[float, float]] = {}
@@ -583,6 +588,11 @@ def _ratio_groups(
         group = [j for j in range(n) if abs(corr[i, j]) >= threshold]
         if len(group) < 2:
             continue
+        if any(free_names[j] in YAW_SCALE_GROUP for j in group):
+            # The yaw equation's scale symmetry: every free member moves with it.
+            group = sorted(
+                set(group) | {k for k, n in enumerate(free_names) if n in YAW_SCALE_GROUP}
+            )
         seen.update(group)
         names = [free_names[j] for j in group]
         ref = names.index("arm_m") if "arm_m" in names else 0

@@ -91,6 +91,7 @@ def run_proof(
     current_toward_deg: float = 60.0,
     backend: str = "sqp",
     closed_loop_check: bool = True,
+    reuse_logs: bool = False,
 ) -> dict[str, Any]:
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -101,6 +102,9 @@ def run_proof(
     t0 = time.monotonic()
     flights = {}
     for i, kind in enumerate(FIT_KINDS + VALIDATE_KINDS):
+        if reuse_logs and (out / f"{kind}.jsonl").exists() and (out / f"{kind}.tlog").exists():
+            flights[kind] = {"outcome": "completed", "reused": True}
+            continue
         world = world_with(truth, current_speed_m_s, current_toward_deg, seed=seed * 100 + i)
         r = fly_manoeuvre(
             kind, world, "wamv", log_path=out / f"{kind}.jsonl", tlog_path=out / f"{kind}.tlog"
@@ -160,7 +164,10 @@ def run_proof(
 def proof_lines(r: dict[str, Any]) -> list[str]:
     lines = [f"hidden truth seed {r['seed']}, current {r['current_true_enu_m_s']} m/s (E, N)"]
     for k, f in r["flights"].items():
-        lines.append(f"  {k}: {f['outcome']} {f['duration_s']} s, max {f['max_radius_m']} m")
+        if f.get("reused"):
+            lines.append(f"  {k}: logs reused from an earlier run")
+        else:
+            lines.append(f"  {k}: {f['outcome']} {f['duration_s']} s, max {f['max_radius_m']} m")
     for source in ("step_log", "tlog"):
         s = r[source]
         lines.append(f"fit from {source} ({s['thrust_source']}): {s['fit_s']} s")
@@ -185,8 +192,8 @@ def proof_lines(r: dict[str, Any]) -> list[str]:
     return lines
 
 
-def main(out_dir: str, seed: int, closed: bool) -> int:
-    r = run_proof(out_dir, seed, closed_loop_check=closed)
+def main(out_dir: str, seed: int, closed: bool, reuse_logs: bool = False) -> int:
+    r = run_proof(out_dir, seed, closed_loop_check=closed, reuse_logs=reuse_logs)
     print("\n".join(proof_lines(r)))
     print(f"wrote {Path(out_dir) / 'proof.json'}")
     return 0

@@ -558,6 +558,9 @@ def _add_identification(sub: Any) -> None:
     pr.add_argument("--out", default="out/identify-proof", help="logs, profiles, proof.json")
     pr.add_argument("--seed", type=int, default=16, help="the hidden boat's seed (default 16)")
     pr.add_argument("--no-closed-loop", action="store_true", help="skip the lawn-mower check")
+    pr.add_argument(
+        "--reuse-logs", action="store_true", help="fit the logs already in --out (no flights)"
+    )
     pr.set_defaults(func=cmd_identify_proof)
 
 
@@ -648,7 +651,7 @@ def cmd_identify(args: argparse.Namespace) -> int:
 def cmd_identify_proof(args: argparse.Namespace) -> int:
     from seadrone.design.identify_proof import main as proof_main
 
-    return proof_main(args.out, args.seed, not args.no_closed_loop)
+    return proof_main(args.out, args.seed, not args.no_closed_loop, args.reuse_logs)
 
 
 def build_parser() -> argparse.ArgumentParser:
