@@ -136288,6 +136288,9 @@ static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   AddIpoptNumOption(d->ipopt, "acceptable_tol",0.0001);
   AddIpoptNumOption(d->ipopt, "max_cpu_time",0.5);
   AddIpoptIntOption(d->ipopt, "max_iter",300);
+  AddIpoptIntOption(d->ipopt, "min_refinement_steps",0);
+  AddIpoptIntOption(d->ipopt, "mumps_permuting_scaling",0);
+  AddIpoptIntOption(d->ipopt, "mumps_scaling",0);
   AddIpoptIntOption(d->ipopt, "print_level",0);
   AddIpoptStrOption(d->ipopt, "sb","yes");
   AddIpoptNumOption(d->ipopt, "tol",1e-06);
@@ -136474,7 +136477,7 @@ CASADI_SYMBOL_EXPORT int mpc_ipopt_work_bytes(casadi_int *sz_arg, casadi_int* sz
 #define SEADRONE_MPC_N_W 266
 #define SEADRONE_MPC_N_G 226
 #define SEADRONE_MPC_N_P 141
-#define SEADRONE_MPC_MANIFEST_ID "2c3d6380a860906d"
+#define SEADRONE_MPC_MANIFEST_ID "d3476179991b4dc1"
 
 /* ---- seadrone: the C API (declared in seadrone_mpc.h) ---- */
 static const casadi_real* seadrone_arg[12];
