@@ -262,6 +262,8 @@ def _trajectory_plot(row: dict[str, Any], space: Space, title: str) -> str:
     t = np.array(row["track_t_s"], dtype=float)
     ax.plot(row["track_x_m"], row["track_y_m"], color="k", lw=1.5, label="own")
     ax.plot([0, 0], [0, space.route_length_m], color="0.7", ls="--", lw=0.8)
+    near_x: list[float] = []
+    near_y: list[float] = []
     for j, v in enumerate(json.loads(row["vessels"])):
         yaw = math.radians(90.0 - v["course_deg"])
         tt = t if v.get("stop_at_s") is None else np.minimum(t, v["stop_at_s"])
@@ -271,8 +273,19 @@ def _trajectory_plot(row: dict[str, Any], space: Space, title: str) -> str:
         k = int(
             np.argmin(np.hypot(ox - np.array(row["track_x_m"]), oy - np.array(row["track_y_m"])))
         )
+        near_x.append(float(ox[k]))
+        near_y.append(float(oy[k]))
+        ax.plot(ox[0], oy[0], "o", ms=3, color=ax.lines[-1].get_color())
         ax.add_patch(plt.Circle((ox[k], oy[k]), v["radius"], fill=False, color="tab:red", lw=0.8))
         ax.plot([row["track_x_m"][k], ox[k]], [row["track_y_m"][k], oy[k]], ":", color="tab:red")
+    # The view: the own track and every closest approach, with a margin (the other tracks
+    # run on for the whole simulated time).
+    xs = [*row["track_x_m"], *near_x]
+    ys = [*row["track_y_m"], *near_y]
+    cx, cy = 0.5 * (min(xs) + max(xs)), 0.5 * (min(ys) + max(ys))
+    half = 0.5 * max(max(xs) - min(xs), max(ys) - min(ys)) + 30.0
+    ax.set_xlim(cx - half, cx + half)
+    ax.set_ylim(cy - half, cy + half)
     ax.set_aspect("equal")
     ax.set_title(title, fontsize=8)
     ax.legend(fontsize=6, loc="best")

@@ -197,7 +197,13 @@ def code_fingerprint() -> str:
     }
     # The modules a run has loaded (a change elsewhere, e.g. in the HIL harness, changes
     # no simulated result), and the solver libraries.
-    files = sorted(f for f in loaded if any(r in f.parents for r in roots))
+    # The store and the report change no result: left out, so that a report fix does not
+    # block the resume of a running campaign.
+    files = sorted(
+        f
+        for f in loaded
+        if any(r in f.parents for r in roots) and f.stem not in ("mc_store", "mc_report")
+    )
     files += sorted((GENERATED_DIR / "build").glob("*.so"))
     h = hashlib.sha256()
     for f in files:
