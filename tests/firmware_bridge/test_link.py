@@ -76,7 +76,10 @@ def test_messages_from_other_system_ids_are_not_used(stubs):
         )
         for _ in range(3):
             sender.sendto(other.encode(hb), (LOOPBACK, port))
-        assert wait_until(lambda: link.stats().foreign_frames >= 3)
+        # udpin: a sender that is not the vehicle never becomes the peer; its datagrams are
+        # refused by the transport before they are decoded (issue 13 item 3)
+        refused = lambda: link.transport.refused_datagrams  # type: ignore[attr-defined]  # noqa: E731
+        assert wait_until(lambda: refused() >= 3)
         assert not link.vehicle().alive and link.latest("HEARTBEAT") is None
         sender.sendto(Codec(1, 1).encode(hb), (LOOPBACK, port))
         assert wait_until(lambda: link.vehicle().alive)
