@@ -718,6 +718,7 @@ class ControlLoop:
             "neutral_steps": dict(s.neutral_steps),
             "link_down_steps": s.link_down_steps,
             "override_refreshes": self.sender.refreshes,
+            "overruns_covered": self.sender.overruns,
             "overrun_replays": self.sender.replays,
             "overrun_neutrals": self.sender.overrun_neutrals,
             "vehicle_setups": self.session.setups,
