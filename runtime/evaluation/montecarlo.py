@@ -15,7 +15,9 @@ backend) alone (the solver is reset for every run; the traffic-free twin behind
 
 from __future__ import annotations
 
+import ast
 import hashlib
+import importlib.util
 import json
 import math
 import multiprocessing
@@ -185,31 +187,50 @@ def run_jobs(
 
 
 def code_fingerprint() -> str:
-    """sha256 of what a run's results depend on: the sources of the runtime's and the
-    bridge's modules this process has imported, and the built solver libraries. A resumed
-    run with another fingerprint would mix two versions of the controller in one store, so
-    ``--resume`` refuses it."""
-    roots = (Path(__file__).resolve().parents[1], Path(_profile.__file__).resolve().parents[1])
-    loaded = {
-        Path(m.__file__).resolve()
-        for m in list(sys.modules.values())
-        if getattr(m, "__file__", None) and m.__name__.startswith("seadrone.")
-    }
-    # The modules a run has loaded (a change elsewhere, e.g. in the HIL harness, changes
-    # no simulated result), and the solver libraries.
-    # The store and the report change no result: left out, so that a report fix does not
-    # block the resume of a running campaign.
-    files = sorted(
-        f
-        for f in loaded
-        if any(r in f.parents for r in roots) and f.stem not in ("mc_store", "mc_report")
-    )
-    files += sorted((GENERATED_DIR / "build").glob("*.so"))
+    """sha256 of what a run's results depend on: the source of every project module this
+    one imports, transitively (read from the code, so the same whatever a process has
+    loaded), the vessel profiles and the built solver libraries. A resumed run with another
+    fingerprint would mix two versions of the controller in one store, so ``--resume``
+    refuses it. The store and the report change no result and are left out (a report fix
+    does not block a resume)."""
     h = hashlib.sha256()
-    for f in files:
+    profiles = sorted((Path(_profile.__file__).parent / "profiles").glob("*.toml"))
+    libraries = sorted((GENERATED_DIR / "build").glob("*.so"))
+    for f in [*result_sources(), *profiles, *libraries]:
         h.update(f.name.encode())
         h.update(f.read_bytes())
     return h.hexdigest()[:16]
+
+
+def result_sources(root: str = __name__) -> list[Path]:
+    """The files of ``root`` and of the project modules it imports, transitively."""
+    skip = {f"{__package__}.mc_store", f"{__package__}.mc_report"}
+    seen: dict[str, Path] = {}
+    todo = [root]
+    while todo:
+        name = todo.pop()
+        if name in seen or name in skip:
+            continue
+        spec = importlib.util.find_spec(name)
+        if spec is None or spec.origin is None or not spec.origin.endswith(".py"):
+            continue
+        path = Path(spec.origin)
+        seen[name] = path
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.Import):
+                todo += [a.name for a in node.names if a.name.startswith("seadrone.")]
+            elif isinstance(node, ast.ImportFrom) and (node.module or "").startswith("seadrone"):
+                mod = str(node.module)
+                todo.append(mod)
+                # "from package import module": the names may be modules themselves.
+                if spec_is_package(mod):
+                    todo += [f"{mod}.{a.name}" for a in node.names]
+    return sorted(seen.values())
+
+
+def spec_is_package(name: str) -> bool:
+    spec = importlib.util.find_spec(name)
+    return spec is not None and spec.submodule_search_locations is not None
 
 
 def default_workers() -> int:

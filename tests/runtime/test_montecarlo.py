@@ -112,3 +112,17 @@ def test_collision_bounds():
     assert clopper_pearson_upper(1, 100, 0.025) == pytest.approx(0.05446, abs=2e-5)
     assert clopper_pearson_lower(1, 100, 0.025) == pytest.approx(0.000253, abs=2e-6)
     assert clopper_pearson_upper(5, 5, 0.05) == 1.0
+
+
+def test_the_code_fingerprint_is_read_from_the_code_not_from_what_is_loaded():
+    import subprocess
+    import sys
+
+    from seadrone.runtime.evaluation import montecarlo as mc
+
+    names = {p.name for p in mc.result_sources()}
+    assert {"simulate.py", "results.py", "colreg.py", "plant.py", "mc_space.py"} <= names
+    assert not names & {"mc_store.py", "mc_report.py", "hil.py"}
+    code = "from seadrone.runtime.evaluation import montecarlo as m; print(m.code_fingerprint())"
+    fresh = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert fresh.stdout.strip() == mc.code_fingerprint()  # this process has loaded far more
