@@ -1106,15 +1106,24 @@ class SitlStub:
             self._send(self._home_position())
             return int(_MSG.MAV_RESULT_ACCEPTED)
         if command == _MSG.MAV_CMD_DO_CHANGE_SPEED:
-            # GCS_MAVLINK_Rover::handle_command_int_do_change_speed: Mode::set_desired_speed,
-            # which only the navigating modes accept; a negative speed is refused.
-            if p[1] < 0 or self._mode not in _SPEED_MODES:
+            # GCS_MAVLINK_Rover::handle_command_int_packet: climb/descent speed types DENIED;
+            # then Mode::set_desired_speed, which only the navigating modes accept: FAILED.
+            if int(p[0]) not in (_MSG.SPEED_TYPE_AIRSPEED, _MSG.SPEED_TYPE_GROUNDSPEED):
+                return int(_MSG.MAV_RESULT_DENIED)
+            if self._mode not in _SPEED_MODES:
                 return int(_MSG.MAV_RESULT_FAILED)
             self._desired_speed_m_s = float(p[1])
             return int(_MSG.MAV_RESULT_ACCEPTED)
         if command == _MSG.MAV_CMD_MISSION_START:
-            # GCS_MAVLINK_Rover: MISSION_START = set_mode(AUTO), FAILED if that is refused.
+            # GCS_MAVLINK_Rover: first/last item (param1/2) not supported: DENIED; then
+            # set_mode(AUTO), FAILED if that is refused (no mission).
+            if p[0] != 0 or p[1] != 0:
+                return int(_MSG.MAV_RESULT_DENIED)
             if self._set_mode(int(RoverMode.AUTO)) != int(_MSG.MAV_RESULT_ACCEPTED):
+                return int(_MSG.MAV_RESULT_FAILED)
+            return int(_MSG.MAV_RESULT_ACCEPTED)
+        if command == _MSG.MAV_CMD_NAV_RETURN_TO_LAUNCH:
+            if self._set_mode(int(RoverMode.RTL)) != int(_MSG.MAV_RESULT_ACCEPTED):
                 return int(_MSG.MAV_RESULT_FAILED)
             return int(_MSG.MAV_RESULT_ACCEPTED)
         if command == _MSG.MAV_CMD_DO_SET_MISSION_CURRENT:
