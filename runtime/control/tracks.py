@@ -22,8 +22,9 @@ the observed velocity, or at rest with ``initial_velocity_sigma_m_s`` when none 
 
 Age (issue 12 item 3). A report's time is when the vessel made it (the bridge dates an
 AIS_VESSEL by its ``tslc``). Between reports a track is extrapolated at constant velocity and
-its position uncertainty grows (``F P Fᵀ + Q`` from the last update); ``uncertainty_sigmas``
-of that growth is added to the vessel's radius wherever clearance counts
+its position uncertainty grows (``F P Fᵀ + Q`` from the last update); once the next report
+is overdue (the vessel's Class A interval plus ``report_grace_s``), ``uncertainty_sigmas`` of
+the growth since then is added to the vessel's radius wherever clearance counts
 (:attr:`Track.clearance_radius_m`: the ``distance``/``risk`` orders, ``prune``, and what the
 service hands the planner). A track lives ``max_age_s`` without a report, a vessel at anchor
 ``stationary_max_age_s``.
@@ -85,10 +86,13 @@ class TrackerConfig:
     stationary_max_age_s: the age limit of a track slower than ``stationary_speed_m_s``
         (0.5 kn): at anchor a vessel reports every 3 min (ITU-R M.1371 Class A) and ArduPilot
         re-sends its last report every 30 s, so 240 s.
-    uncertainty_sigmas: how many sigmas of the position uncertainty grown since the last
-        report (the filter's ``F P Fᵀ + Q`` over the age) go into the clearance
+    uncertainty_sigmas: how many sigmas of the position uncertainty grown since the next
+        report was due (the filter's ``F P Fᵀ + Q``) go into the clearance
         (:attr:`Track.uncertainty_m`, :attr:`Track.clearance_radius_m`); 0 turns it off.
     max_uncertainty_m: the cap on that growth (a vessel at anchor swings, it does not sail).
+    report_grace_s: a report is due the vessel's Class A interval
+        (:func:`class_a_report_interval_s`: 10 s under way to 14 kn) plus this after the last
+        one (tslc is whole seconds; the autopilot sends one vessel per message).
     """
 
     position_sigma_m: float = 3.0
@@ -104,6 +108,7 @@ class TrackerConfig:
     stationary_speed_m_s: float = 0.5 * 1852.0 / 3600.0
     uncertainty_sigmas: float = 1.0
     max_uncertainty_m: float = 25.0
+    report_grace_s: float = 2.0
 
     def max_age_for(self, speed_m_s: float) -> float:
         """A vessel at anchor (slower than ``stationary_speed_m_s``) reports every 3 min:
@@ -129,7 +134,7 @@ class TrackerConfig:
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0.0):
                 raise ValueError(f"{name}: must be finite and > 0, got {value!r}")
-        for name in ("uncertainty_sigmas", "max_uncertainty_m"):
+        for name in ("uncertainty_sigmas", "max_uncertainty_m", "report_grace_s"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0.0):
                 raise ValueError(f"{name}: must be finite and >= 0, got {value!r}")
@@ -223,6 +228,19 @@ class Track:
         return replace(self, time_s=float(time_s), x_m=float(x), y_m=float(y))
 
 
+def class_a_report_interval_s(speed_m_s: float) -> float:
+    """ITU-R M.1371 Class A reporting interval for a vessel at ``speed_m_s`` (not turning):
+    3 min at anchor (< 0.5 kn here), 10 s to 14 kn, 6 s to 23 kn, 2 s faster."""
+    knots = speed_m_s * 3600.0 / 1852.0
+    if knots < 0.5:
+        return 180.0
+    if knots <= 14.0:
+        return 10.0
+    if knots <= 23.0:
+        return 6.0
+    return 2.0
+
+
 def predict(track: Track, times_s: ArrayLike) -> np.ndarray:
     """Positions (n, 2) at absolute ``times_s`` (the tracker's clock), constant velocity."""
     t = np.asarray(times_s, dtype=float).reshape(-1, 1)
@@ -267,16 +285,23 @@ class _Filter:
     def speed_m_s(self) -> float:
         return float(math.hypot(self.state[1, 0], self.state[1, 1]))
 
-    def uncertainty_m(self, time_s: float, cfg: TrackerConfig) -> float:
-        """``uncertainty_sigmas`` x the growth of the position sigma predicted from the last
-        update to ``time_s`` (``F P Fᵀ + Q``'s position entry less ``P``'s), capped."""
-        dt = max(0.0, time_s - self.time_s)
-        if dt == 0.0 or cfg.uncertainty_sigmas == 0.0:
-            return 0.0
+    def _sigma_at(self, dt: float, cfg: TrackerConfig) -> float:
+        """Position sigma predicted ``dt`` after the last update (``F P Fᵀ + Q``)."""
         p_pp, p_pv, p_vv = self.cov[0, 0], self.cov[0, 1], self.cov[1, 1]
-        grown = 2.0 * dt * p_pv + dt * dt * p_vv + cfg.accel_noise_m2_s3 * dt**3 / 3.0
-        sigma = math.sqrt(max(0.0, p_pp + grown)) - math.sqrt(max(0.0, p_pp))
-        return min(cfg.max_uncertainty_m, cfg.uncertainty_sigmas * max(0.0, sigma))
+        var = p_pp + 2.0 * dt * p_pv + dt * dt * p_vv + cfg.accel_noise_m2_s3 * dt**3 / 3.0
+        return math.sqrt(max(0.0, var))
+
+    def uncertainty_m(self, time_s: float, cfg: TrackerConfig) -> float:
+        """``uncertainty_sigmas`` x how much the position sigma has grown since the next
+        report was due (the vessel's Class A interval plus ``report_grace_s``), capped: 0
+        while reports come as they should, growing once one is overdue (a vessel re-sent
+        unchanged by the autopilot every 30 s, one out of the receiver's range)."""
+        dt = max(0.0, time_s - self.time_s)
+        due_s = class_a_report_interval_s(self.speed_m_s()) + cfg.report_grace_s
+        if dt <= due_s or cfg.uncertainty_sigmas == 0.0:
+            return 0.0
+        grown = self._sigma_at(dt, cfg) - self._sigma_at(due_s, cfg)
+        return min(cfg.max_uncertainty_m, cfg.uncertainty_sigmas * max(0.0, grown))
 
     def step(
         self, time_s: float, pos: np.ndarray, vel: np.ndarray | None, cfg: TrackerConfig

@@ -16,7 +16,12 @@ from seadrone.firmware_bridge.mavlink.telemetry import (
     TelemetrySettings,
 )
 from seadrone.firmware_bridge.vessel.frames import GeodeticOrigin, enu_to_geodetic
-from seadrone.runtime.control.tracks import EnuObservation, Tracker, TrackerConfig
+from seadrone.runtime.control.tracks import (
+    EnuObservation,
+    Tracker,
+    TrackerConfig,
+    class_a_report_interval_s,
+)
 from seadrone.runtime.service.config import SafetyConfig
 from seadrone.runtime.service.feeds import AIS_SILENCE_S, Traffic
 
@@ -77,23 +82,29 @@ def test_a_vessel_at_anchor_is_kept_between_its_3_min_reports():
     assert tel.traffic(AIS_STATIONARY_MAX_AGE_S + 1.0) == []
 
 
-def test_uncertainty_grows_with_age_and_enters_the_clearance():
+def test_uncertainty_grows_once_a_report_is_overdue_and_enters_the_clearance():
     tracker = Tracker(TrackerConfig(max_age_s=45.0))
-    for t in range(3):  # a vessel at 1 m/s east, reported every 10 s
+    for t in range(3):  # a vessel at 1 m/s east (2 kn: a report every 10 s)
         tracker.ingest(EnuObservation(7, 10.0 * t, 10.0 * t, 0.0, 1.0, 0.0, 4.0))
+    assert class_a_report_interval_s(1.0) == 10.0
     (fresh,) = tracker.tracks(20.0)
     assert fresh.uncertainty_m == 0.0 and fresh.clearance_radius_m == 4.0
-    grown = [tracker.tracks(20.0 + age)[0].uncertainty_m for age in (5.0, 10.0, 30.0, 44.0)]
+    # while reports come as they should (10 s + 2 s grace) nothing; then it grows
+    on_time = [tracker.tracks(20.0 + age)[0].uncertainty_m for age in (5.0, 10.0, 12.0)]
+    assert on_time == [0.0, 0.0, 0.0]
+    grown = [tracker.tracks(20.0 + age)[0].uncertainty_m for age in (15.0, 20.0, 30.0, 44.0)]
     assert all(0.0 < a < b for a, b in zip(grown, grown[1:], strict=False)), grown
-    assert grown[1] < 4.0 < grown[-1] <= tracker.config.max_uncertainty_m  # m at 10 s / 44 s
+    assert grown[-1] <= tracker.config.max_uncertainty_m
     (old,) = tracker.tracks(50.0)
     assert old.age_s == 30.0 and old.clearance_radius_m == 4.0 + old.uncertainty_m
-    # the planner's radius is the clearance radius; the order by distance counts it too
-    tracker.ingest(EnuObservation(8, 50.0, 82.0, 0.0, 1.0, 0.0, 4.0))  # fresh, 1 m nearer
-    ids = [t.id for t in tracker.tracks(50.0, own_xy=(0.0, 0.0))]
-    assert ids == [7, 8]  # the 30 s old one (at 50 m, grown radius) is nearer in clearance
+    assert old.uncertainty_m > 4.0  # Rover's 30 s re-send of a vessel it no longer hears
+    # the order by distance counts it: the 30 s old one (50 m off, grown) comes first
+    tracker.ingest(EnuObservation(8, 50.0, 50.0 + old.uncertainty_m - 1.0, 0.0, 1.0, 0.0, 4.0))
+    assert [t.id for t in tracker.tracks(50.0, own_xy=(0.0, 0.0))] == [7, 8]
     # switched off: the hull's radius only
-    assert Tracker(TrackerConfig(uncertainty_sigmas=0.0)).config.uncertainty_sigmas == 0.0
+    off = Tracker(TrackerConfig(max_age_s=45.0, uncertainty_sigmas=0.0))
+    off.ingest(EnuObservation(7, 0.0, 0.0, 0.0, 1.0, 0.0, 4.0))
+    assert off.tracks(40.0)[0].clearance_radius_m == 4.0
 
 
 def test_traffic_hands_the_planner_the_grown_radius_across_a_resend():
