@@ -24,7 +24,8 @@ for where in Rover's source each effect comes from):
 * **the GCS id** — overrides are accepted only from ``SYSID_MYGCS`` (4.5/4.6) or
   ``MAV_GCS_SYSID`` (4.7); it must be the runtime's ``source_system``.
 
-How a caller uses it (``doctor`` does; the session can, after each (re)connection)::
+How a caller uses it (``doctor`` does; the session can, after each (re)connection, with
+:func:`check_over_link`)::
 
     result = read_and_check(get, profile.pwm, gcs_sysid=config.link.source_system)
     if not result.ok:
@@ -48,6 +49,7 @@ from seadrone.firmware_bridge.mavlink.ardupilot import (
     SERVO_FUNCTION_THROTTLE_LEFT,
     SERVO_FUNCTION_THROTTLE_RIGHT,
 )
+from seadrone.firmware_bridge.mavlink.link import Link, MessageTimeout
 from seadrone.firmware_bridge.vessel.profile import PwmMap
 
 #: The motors must be at neutral this long after the runtime's last override at the latest.
@@ -518,7 +520,40 @@ def read_and_check(
     return check_vehicle_params(found, pwm, gcs_sysid, unanswered, modelled_slew_pct_s)
 
 
+def check_over_link(
+    link: Link,
+    pwm: PwmMap,
+    gcs_sysid: int,
+    timeout_s: float | None = 0.5,
+    modelled_slew_pct_s: float | None = None,
+) -> VehicleCheck:
+    """:func:`read_and_check` through ``link.param_get`` (PARAM_REQUEST_READ with the link's
+    retries; a name the vehicle does not answer within ``timeout_s`` per try counts as not
+    answered). Blocking (about 45 reads, ~50 ms each on a 57600 baud line): call it from the
+    session's own thread, e.g. in ``VehicleSession`` after each (re)connection and before
+    ``ready`` is set::
+
+        check = check_over_link(self.link, config.vehicle.profile.pwm,
+                                config.link.source_system)
+        for v in check.failures() + check.warnings():
+            emit(WARNING, "vehicle_check", v.line(), ok=v.ok, param=v.name,
+                 found=v.found, needed=v.needed)
+        if not check.ok:
+            ...  # neutral only (NeutralReason.VEHICLE_SETUP), check again later
+
+    A :class:`~.link.LinkError` other than a timeout (the link is gone) propagates."""
+
+    def get(name: str) -> float | None:
+        try:
+            return link.param_get(name, timeout_s=timeout_s)
+        except MessageTimeout:
+            return None
+
+    return read_and_check(get, pwm, gcs_sysid, modelled_slew_pct_s)
+
+
 __all__ = [
+    "check_over_link",
     "GCS_SYSID_NAMES",
     "NEUTRAL_WITHIN_S",
     "ParamVerdict",

@@ -60,7 +60,7 @@ from seadrone.firmware_bridge.mavlink.codec import mavlink2
 from seadrone.firmware_bridge.mavlink.link import Link, LinkError, MessageTimeout, VehicleTimeout
 from seadrone.firmware_bridge.mavlink.telemetry import DEFAULT_MESSAGE_RATES_HZ
 from seadrone.firmware_bridge.mavlink.transport import Endpoint
-from seadrone.firmware_bridge.mavlink.vehicle_check import VehicleCheck, read_and_check
+from seadrone.firmware_bridge.mavlink.vehicle_check import VehicleCheck, check_over_link
 from seadrone.runtime.control.reference_problem import reference_problem
 from seadrone.runtime.control.solver import (
     DEFAULT_FAST_LIBRARY,
@@ -486,13 +486,6 @@ def judge_override_time(value: float, recommended: float) -> Verdict:
     return Verdict(Status.PASS, f"{_fmt(value)} s (recommended {_fmt(recommended)} s)")
 
 
-def _param_or_none(link: Link, name: str) -> float | None:
-    try:
-        return link.param_get(name)
-    except MessageTimeout:
-        return None
-
-
 def vehicle_check_checks(
     result: VehicleCheck, config: RuntimeConfig, read_errors: Mapping[str, str] | None = None
 ) -> list[Check]:
@@ -526,8 +519,8 @@ def vehicle_check_checks(
 
 def check_parameters(link: Link, config: RuntimeConfig) -> list[Check]:
     """Read every parameter the vehicle check needs and judge them (one line each)."""
-    result = read_and_check(
-        lambda n: _param_or_none(link, n), config.vehicle.profile.pwm, config.link.source_system
+    result = check_over_link(
+        link, config.vehicle.profile.pwm, config.link.source_system, timeout_s=None
     )
     return vehicle_check_checks(result, config)
 

@@ -11,14 +11,17 @@ from seadrone.firmware_bridge.mavlink.ardupilot import RECOMMENDED_ARDUPILOT_PAR
 from seadrone.firmware_bridge.mavlink.codec import mavlink2
 from seadrone.firmware_bridge.mavlink.vehicle_check import (
     Severity,
+    check_over_link,
     check_vehicle_params,
     params_needed,
     rc_scaling_error,
     read_and_check,
 )
 from seadrone.firmware_bridge.sitl.params import RECOMMENDED_BOAT_PARAMS, rover_parameters
+from seadrone.firmware_bridge.sitl.stub import StubSettings
 from seadrone.firmware_bridge.vessel.profile import load_profile
 
+from .conftest import LOOPBACK, WAIT_S
 from .rover_harness import Companion, make
 
 PWM = load_profile("wamv").pwm
@@ -156,3 +159,13 @@ def test_an_unanswered_parameter_fails_and_4_7_names_are_asked_when_the_old_ones
     assert r.names() == ("PILOT_STEER_TYPE",)
     assert r.failures()[0].found is None
     assert r.failures()[0].line().startswith("PILOT_STEER_TYPE not answered, needs 1")
+
+
+def test_check_over_a_real_link_as_the_session_would_call_it(stubs):
+    """check_over_link on a runtime Link to the stub over UDP (the session's call)."""
+    _, port = stubs.udp(settings=StubSettings())
+    link = stubs.link(f"udpout:{LOOPBACK}:{port}")
+    link.wait_vehicle(WAIT_S)
+    result = check_over_link(link, PWM, gcs_sysid=255)
+    assert not result.ok
+    assert {"PILOT_STEER_TYPE", "SERVO1_FUNCTION", "SERVO3_FUNCTION"} <= set(result.names())
