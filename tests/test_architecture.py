@@ -40,8 +40,13 @@ ALLOWED = {
 #: The design modules that drive the runtime: the benchmark, and the identification proof
 #: (issue 16: it flies manoeuvres with the lockstep harness and fits them with casadi).
 BENCH = "seadrone.design.bench"
-RUNTIME_DRIVERS = {BENCH, "seadrone.design.identify_proof"}
 BENCH_EXTRA = {f"{RT}.control", f"{RT}.evaluation"}
+#: module -> what it may import beyond its package's rule; identify_proof also reads the
+#: flight logs it flies (firmware_bridge.mavlink.flight_log).
+RUNTIME_DRIVERS = {
+    BENCH: BENCH_EXTRA,
+    "seadrone.design.identify_proof": BENCH_EXTRA | {f"{FB}.mavlink"},
+}
 #: Third-party packages each part may use (stdlib always). The Pi's parts stay light.
 PI_THIRD_PARTY = {"numpy", "pymavlink", "serial", "pymap3d"}
 THIRD_PARTY = {
@@ -74,7 +79,7 @@ def test_each_package_imports_only_the_packages_below_it():
         src, dst = graph.package_of(i.source), graph.package_of(i.target)
         if src in (None, "seadrone.cli") or dst in (src, "seadrone.exit_codes"):
             continue
-        allowed = ALLOWED[src] | (BENCH_EXTRA if i.source in RUNTIME_DRIVERS else set())
+        allowed = ALLOWED[src] | RUNTIME_DRIVERS.get(i.source, set())
         if dst not in allowed:
             bad.append(f"{i.source}:{i.lineno} imports {i.target} ({src} -> {dst})")
     assert not bad, "\n".join(bad)
