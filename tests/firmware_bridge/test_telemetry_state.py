@@ -139,4 +139,4 @@ def test_ais_vessel_becomes_a_contact_in_the_local_frame():
     # 6 m x 4 m, antenna amidships, heading known: the circumscribed circle (hypot / 2).
     assert c.radius_m == pytest.approx(0.5 * math.hypot(6.0, 4.0))
     assert c.name == "FERRY"
-    assert tel.traffic(20.0) == []
+    assert len(tel.traffic(45.0)) == 1 and tel.traffic(50.1) == []  # default 45 s (tslc-dated)
