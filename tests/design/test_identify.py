@@ -1,6 +1,6 @@
-"""The fit (design/identify.py) on manoeuvres simulated open loop on the numpy plant with the
-stub's noise model and GNSS outliers (fast; the lockstep HIL proof is `seadrone
-identify-proof`, docs/identification.md)."""
+"""The fit (design/identify.py) on manoeuvres (spin, the first 60 s of prbs) simulated open
+loop on the numpy plant with the stub's noise model and GNSS outliers (fast; the lockstep HIL
+proof is `seadrone identify-proof`, docs/identification.md)."""
 
 from __future__ import annotations
 
@@ -39,7 +39,8 @@ def _with_outliers(log, seed, fraction=0.03, size_m=12.0):
 @pytest.fixture(scope="module")
 def fitted():
     logs = [
-        simulate_manoeuvre(k, TRUTH, WAMV, CURRENT, seed=i) for i, k in enumerate(("spin", "prbs"))
+        simulate_manoeuvre("spin", TRUTH, WAMV, CURRENT, seed=0),
+        simulate_manoeuvre("prbs", TRUTH, WAMV, CURRENT, seed=1).window(0.0, 60.0, "prbs"),
     ]
     outliers = sum(_with_outliers(lg, 10 + i) for i, lg in enumerate(logs))
     opt = IdentifyOptions()
