@@ -11,7 +11,7 @@ import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from seadrone.cli import main
-from seadrone.firmware_bridge.mavlink.flight_log import FlightLogError, read_tlog
+from seadrone.firmware_bridge.mavlink.flight_log import FlightLogError, read_step_log, read_tlog
 from seadrone.firmware_bridge.vessel.profile import load_profile
 
 pytest.importorskip("casadi")
@@ -138,3 +138,26 @@ def test_reader_errors_name_the_file(tmp_path):
     with pytest.raises(FlightLogError, match="empty.tlog"):
         read_tlog(p, WAMV)
     assert math.isfinite(WAMV.arm_m)
+
+
+def test_seadrone_run_step_logs_read_with_ground_velocity_rebuilt(tmp_path):
+    """`seadrone run` logs u, v through the water: over ground the logged current is added."""
+    yaw, u, v, c = 0.5, 1.2, 0.1, (0.1, -0.2)
+    recs = [
+        {
+            "event": "step",
+            "t_s": 0.1 * k,
+            "fix_xy": [0.1 * k, 0.0],
+            "state": [0.1 * k, 0.0, yaw + 0.01 * k, u, v, 0.1],
+            "current_enu_m_s": list(c),
+            "pwm_us": [1700, 1650],
+        }
+        for k in range(60)
+    ]
+    p = tmp_path / "run.jsonl"
+    p.write_text("\n".join(json.dumps(r) for r in recs) + "\n")
+    log = read_step_log(p, WAMV)
+    psi = yaw + 0.01 * 5
+    ve = u * math.cos(psi) - v * math.sin(psi) + c[0]
+    assert log.ground_enu_m_s[5, 0] == pytest.approx(ve)
+    assert log.thrust_cmd_n[0, 1] == pytest.approx(WAMV.curve.thrust_n(WAMV.pwm.command(1650)))
