@@ -421,6 +421,13 @@ def cmd_montecarlo(args: argparse.Namespace) -> int:
             except mc.EngineUnavailable as e:
                 print(f"montecarlo: {e}", file=sys.stderr)
                 return ExitCode.BAD_INPUT
+            except KeyboardInterrupt:
+                print(
+                    f"montecarlo: interrupted; {len(store.done_indices())} of {args.count} "
+                    f"encounters are in {args.store}: the same command with --resume continues",
+                    file=sys.stderr,
+                )
+                return 130
             store.compact()
         table = store.read_table()
         keep = [c for c in table.column_names if not c.startswith("track_")]
