@@ -84,7 +84,7 @@ pi-check: setup
 
 # pi-check on bookworm plus callgrind counts of the loop's per-tick work (tens of minutes).
 pi-instructions: setup
-	$(SUDO) env PI_CHECK_COUNT="ipopt rti" deploy/pi-check.sh bookworm
+	$(SUDO) env PI_CHECK_COUNT="ipopt sqp rti" deploy/pi-check.sh bookworm
 
 # ---- hardware-in-the-loop: `seadrone run` drives the SITL stub over a pty at 115200 baud --
 # Then the full real-time HIL set (SEADRONE_HIL_FULL=1): the whole COLREG suite (rti backend,
