@@ -17,6 +17,7 @@ kind               programme (levels as fractions of the profile's forward/rever
 ``zigzag-20``      the same with 20 deg
 ``spin``           in place: port back, starboard ahead (and the other way), two levels
 ``prbs``           a pseudo-random binary differential (PRBS7, seeded) about a common level
+                   stepped ahead and astern by turns
 =================  =========================================================================
 
 Safety. Before the programme starts the boat gets neutral (reason logged) until the vehicle
@@ -208,7 +209,8 @@ class ZigZag(Programme):
 
 class Prbs(Programme):
     """PRBS7 (x^7 + x^6 + 1) differential about a common level, bit period ``bit_s``; the
-    common level also steps every 16 bits so surge is excited too."""
+    common level also steps every 16 bits, ahead and astern by turns, so that surge is excited
+    too and the boat does not run away from its start point."""
 
     def __init__(
         self, profile: VesselProfile, level: float = 1.0, seed: int = 1, bit_s: float = 1.5
@@ -221,7 +223,7 @@ class Prbs(Programme):
             new = ((state >> 6) ^ (state >> 5)) & 1
             state = ((state << 1) | new) & 0x7F
             bits.append(new)
-        self.bits = bits[:80]
+        self.bits = bits[:72]
         self.duration_s = len(self.bits) * bit_s + 6.0
 
     def command(self, t_s: float, yaw_rad: float) -> tuple[float, float] | None:
@@ -231,7 +233,7 @@ class Prbs(Programme):
                 return None
             self.phase = "coast"
             return 0.0, 0.0
-        common = (0.35, 0.7, 0.5, 0.2, 0.8)[(k // 16) % 5]
+        common = (0.4, -0.5, 0.25, -0.6, 0.55)[(k // 16) % 5]
         d = 0.3 if self.bits[k] else -0.3
         self.phase = f"bit-{k}"
         return self.f(common - d), self.f(common + d)
