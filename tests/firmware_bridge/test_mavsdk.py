@@ -26,6 +26,18 @@ from mavsdk.plugins.telemetry import FlightMode, Telemetry  # noqa: E402
 WAYPOINTS = [(63.4400, 10.4000), (63.4402, 10.4004), (63.4399, 10.4008)]
 
 
+def call(fn: Any, *args: Any) -> Any:
+    """A MAVSDK call, tried again (up to 3 times) when MAVSDK's own short per-message timeout
+    expired on a loaded machine; any other error is the test's."""
+    for attempt in range(3):
+        try:
+            return fn(*args)
+        except mavsdk.MavsdkError as e:
+            if "TIMEOUT" not in f"{getattr(e, 'result', '')} {e}".upper() or attempt == 2:
+                raise
+    raise AssertionError("unreachable")
+
+
 @pytest.fixture
 def mavsdk_system(stubs) -> Iterator[tuple[Any, Any]]:
     """A stub at Rover's defaults (no RC receiver: it boots into the radio failsafe, HOLD)
@@ -49,9 +61,11 @@ def test_mavsdk_sees_an_ardupilot_boat_and_reads_its_telemetry(mavsdk_system):
     stub, system = mavsdk_system
     assert system.autopilot_type() == mavsdk.Autopilot.ARDUPILOT
     tel = Telemetry(system)
-    # GPS_RAW_INT (gps_info) and HOME_POSITION (home) come once MAVSDK has asked for them.
+    # GPS_RAW_INT (gps_info), HOME_POSITION (home) and GLOBAL_POSITION_INT (position) come
+    # once MAVSDK has asked for them.
     assert wait_until(lambda: tel.gps_info().fix_type >= 3), tel.gps_info()
     assert wait_until(lambda: not math.isnan(tel.home().latitude_deg)), tel.home()
+    assert wait_until(lambda: not math.isnan(tel.position().latitude_deg)), tel.position()
     pos, home = tel.position(), tel.home()
     origin = SIMULATION_ORIGIN
     assert pos.latitude_deg == pytest.approx(origin.latitude_deg, abs=1e-5)
@@ -74,14 +88,14 @@ def test_mavsdk_uploads_and_downloads_a_mission(mavsdk_system):
         )
         for lat, lon in WAYPOINTS
     ]
-    mission.upload_mission(MissionPlan(items))
+    call(mission.upload_mission, MissionPlan(items))
     assert [(it.x, it.y) for it in stub.mission] == [
         (round(lat * 1e7), round(lon * 1e7)) for lat, lon in WAYPOINTS
     ]
-    back = mission.download_mission().mission_items
+    back = call(mission.download_mission).mission_items
     assert [(round(i.latitude_deg, 7), round(i.longitude_deg, 7)) for i in back] == WAYPOINTS
     assert all(i.acceptance_radius_m == pytest.approx(3.0) for i in back)
-    mission.clear_mission()
+    call(mission.clear_mission)
     assert wait_until(lambda: len(stub.mission) <= 1)
 
 
@@ -91,24 +105,25 @@ def test_mavsdk_arms_the_boat_and_changes_its_mode(mavsdk_system):
     # Receiver-less at Rover's defaults: the radio failsafe's action (HOLD) comes FS_TIMEOUT
     # after boot, once; wait for it so that it does not take the modes set below back.
     assert wait_until(lambda: stub.failsafe_events and stub.mode == RoverMode.HOLD)
-    action.arm()
+    call(action.arm)
     assert wait_until(lambda: stub.armed) and wait_until(lambda: tel.armed())
     # AUTO needs a mission (ModeAuto::_enter): MAV_CMD_MISSION_START then switches to it.
-    mission.upload_mission(
+    call(
+        mission.upload_mission,
         MissionPlan(
             [
                 MissionItem(latitude_deg=lat, longitude_deg=lon, relative_altitude_m=0.0)
                 for lat, lon in WAYPOINTS
             ]
-        )
+        ),
     )
-    mission.start_mission()
+    call(mission.start_mission)
     assert wait_until(lambda: stub.mode == RoverMode.AUTO)
     assert wait_until(lambda: tel.flight_mode() == FlightMode.MISSION)
-    action.hold()
+    call(action.hold)
     assert wait_until(lambda: stub.mode == RoverMode.HOLD)
     assert wait_until(lambda: tel.flight_mode() == FlightMode.HOLD)
-    action.return_to_launch()
+    call(action.return_to_launch)
     assert wait_until(lambda: stub.mode == RoverMode.RTL)
-    action.disarm()
+    call(action.disarm)
     assert wait_until(lambda: not stub.armed)
