@@ -10,6 +10,8 @@ Real time (the default) is ``seadrone hil``'s rig: ``seadrone run`` in a child p
 pty against the stub here; the child's RSS is sampled from ``/proc`` every ``--sample``
 seconds. ``--lockstep`` runs runtime and stub in this process on simulated time (RSS is then
 the sum of both; deadline figures are simulated time and say nothing about the CPU). The
+samples go to ``rss.jsonl`` as they are taken (``hil``'s result computation after the run,
+a traffic-free twin simulation, takes minutes for an hour's run). The
 report (``soak.json`` in ``--out``, and on stdout): misses, overruns, step times, RSS at the
 first sample after the warm-up and at the end, the growth as MiB/h from a least-squares line
 over the samples after the warm-up, and every log file's size (rotated ones included).
@@ -114,9 +116,10 @@ class RssSampler:
     """Every ``period_s``: (seconds since start, RSS KiB) of the runtime child (real time) or
     of this process (lockstep)."""
 
-    def __init__(self, period_s: float, own: bool) -> None:
+    def __init__(self, period_s: float, own: bool, path: Path | None = None) -> None:
         self.period_s = period_s
         self.own = own
+        self.path = path  # each sample appended as it is taken (JSON lines)
         self.samples: list[tuple[float, int]] = []
         self._stop = threading.Event()
         self._t0 = time.monotonic()
@@ -135,7 +138,11 @@ class RssSampler:
             pid = os.getpid() if self.own else _runtime_child()
             rss = _rss_kib(pid) if pid is not None else None
             if rss is not None:
-                self.samples.append((time.monotonic() - self._t0, rss))
+                sample = (time.monotonic() - self._t0, rss)
+                self.samples.append(sample)
+                if self.path is not None:  # on disk at once: the run's end may be long after
+                    with self.path.open("a") as f:
+                        f.write(json.dumps(sample) + "\n")
 
 
 def growth_mib_per_h(samples: list[tuple[float, int]], warmup_s: float) -> float | None:
@@ -166,7 +173,8 @@ def run_soak(duration_s: float, out: Path, lockstep: bool, sample_s: float) -> d
         path = Path(tmp) / "soak.toml"
         path.write_text(soak_scenario_toml(duration_s))
         sc = load_scenario(path)
-    sampler = RssSampler(sample_s, own=lockstep).start()
+    (out / "rss.jsonl").unlink(missing_ok=True)
+    sampler = RssSampler(sample_s, own=lockstep, path=out / "rss.jsonl").start()
     t0 = time.monotonic()
     options = HilOptions(seed=1, log_dir=str(out), startup_timeout_s=300.0)
     try:
@@ -199,7 +207,6 @@ def run_soak(duration_s: float, out: Path, lockstep: bool, sample_s: float) -> d
         "rss_growth_mib_per_h": growth_mib_per_h(samples, WARMUP_S),
         "log_bytes": _log_sizes(out),
     }
-    (out / "rss.json").write_text(json.dumps(samples))
     (out / "soak.json").write_text(json.dumps(report, indent=2, default=str))
     return report
 
@@ -207,7 +214,7 @@ def run_soak(duration_s: float, out: Path, lockstep: bool, sample_s: float) -> d
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="soak", description=__doc__.split("\n\n")[0])
     ap.add_argument("--duration", type=float, default=3600.0, metavar="S")
-    ap.add_argument("--out", default="out/soak", help="logs, rss.json and soak.json go here")
+    ap.add_argument("--out", default="out/soak", help="logs, rss.jsonl and soak.json go here")
     ap.add_argument("--lockstep", action="store_true", help="simulated time, in this process")
     ap.add_argument("--sample", type=float, default=30.0, metavar="S", help="RSS sample period")
     args = ap.parse_args(argv)
