@@ -34,6 +34,9 @@ from seadrone.runtime.service.log import emit
 
 #: The sender steps in once the loop is this fraction of a period late with its write.
 GRACE_FRACTION = 0.25
+#: At most one ``overrun`` log line per this many seconds (a starved CPU overruns often);
+#: each line says how many overruns there were since the previous one.
+OVERRUN_LOG_PERIOD_S = 10.0
 
 
 @dataclass(frozen=True)
@@ -84,6 +87,9 @@ class CommandSender:
         self._held: HeldPlan | None = None
         self._neutral: NeutralReason | None = None  # the loop's last neutral, if it was one
         self._overrun = False
+        self.overruns = 0  # overruns the sender covered (each: one or more refreshes)
+        self._overruns_logged = 0
+        self._overrun_logged_s = -math.inf
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self.refreshes = 0  # writes by the sender thread
@@ -118,9 +124,7 @@ class CommandSender:
         self._by_loop = by_loop
         if by_loop:
             self._neutral = neutral
-            if self._overrun:
-                self._overrun = False
-                emit(logging.INFO, "overrun", "control step finished: the loop writes again")
+            self._overrun = False
 
     # --- the refresher -----------------------------------------------------------------
 
@@ -165,14 +169,21 @@ class CommandSender:
 
     def _refresh(self) -> None:
         now_s = self.clock.now_s()
-        if not self._overrun and self._neutral is None:
+        if not self._overrun:
             self._overrun = True
-            emit(
-                logging.WARNING,
-                "overrun",
-                "control step overran its period: the sender refreshes the override",
-                horizon_s=self.horizon_s,
-            )
+            self.overruns += 1
+            if now_s - self._overrun_logged_s >= OVERRUN_LOG_PERIOD_S:
+                emit(
+                    logging.WARNING,
+                    "overrun",
+                    "control step overran its period: the sender refreshes the override",
+                    overruns=self.overruns - self._overruns_logged,
+                    since_s=None
+                    if math.isinf(self._overrun_logged_s)
+                    else round(now_s - self._overrun_logged_s, 1),
+                    horizon_s=self.horizon_s,
+                )
+                self._overrun_logged_s, self._overruns_logged = now_s, self.overruns
         self.refreshes += 1
         if self._neutral is not None:
             self.commander.send_neutral(self._neutral)
