@@ -122,6 +122,9 @@ class IdentifyOptions:
     identifiable_rel: float = 0.3
     #: Free parameters this correlated move together: only their ratios are identified.
     collinear_corr: float = 0.99
+    #: A quadratic drag term below this share of its axis's drag (RMS over the fitted
+    #: states) is too small a lever to be identified, whatever its noise-only interval says.
+    min_term_share: float = 0.1
     max_iter: int = 300
     passes: int = 2
 
@@ -540,6 +543,7 @@ def identify(
             if name == "thrust_gain":
                 note += " (a gain is the same as M/g and D/g: not separable without a known mass)"
             estimates[name] = Estimate(name, value, float(base_v[i]), math.nan, True, False, note)
+    _mark_small_terms(estimates, states, opt.min_term_share)
     currents, cur_ci = {}, {}
     for li, st in enumerate(states):
         currents[st.grid.name] = (float(st.current[0]), float(st.current[1]))
@@ -564,6 +568,35 @@ def identify(
         names,
         ratios,
     )
+
+
+_QUADRATIC_TERMS = {
+    "surge_quadratic_kg_m": ("surge_linear_kg_s", 3),
+    "sway_quadratic_kg_m": ("sway_linear_kg_s", 4),
+    "yaw_quadratic_kg_m2": ("yaw_linear_kg_m2_s", 5),
+}
+
+
+def _mark_small_terms(
+    estimates: dict[str, Estimate], states: Sequence[_LogState], min_share: float
+) -> None:
+    """Mark a quadratic drag coefficient not identifiable when its term is a small part of
+    its axis's drag in these logs (a few per cent of the force: model errors of that size move
+    it more than the noise does, so its noise-only interval would overstate it)."""
+    nodes = np.hstack([st.nodes for st in states])
+    for quad, (lin, row) in _QUADRATIC_TERMS.items():
+        e = estimates[quad]
+        if e.fixed or not e.identifiable:
+            continue
+        x = nodes[row]
+        q_term = e.value * np.abs(x) * x
+        total = estimates[lin].value * x + q_term
+        share = float(np.sqrt(np.mean(q_term**2)) / max(np.sqrt(np.mean(total**2)), 1e-12))
+        if share < min_share:
+            e.identifiable = False
+            e.note = (e.note + "; " if e.note else "") + (
+                f"not identifiable: its term is {100 * share:.0f} % of the drag in these logs"
+            )
 
 
 def _ratio_groups(
