@@ -95,11 +95,21 @@ class ColregConfig:
     approach_angles_deg: course alterations tried (>= 30°: readily apparent, Rule 8(b)).
     offsets_m: offset tracks tried beside the route (the largest is a plain course change).
     speed_factors: fractions of the route speed tried, after every course option at full.
-    prediction_horizon_s, prediction_step_s: how far and how finely candidates are judged.
+    prediction_horizon_s, prediction_step_s: how far and how finely candidates are judged
+        (no further than the own ship's arrival at the goal, but at least min_prediction_s).
     hysteresis_m: a latched manoeuvre is kept while no vessel gets less than required - this.
     harm_tolerance_m: a vessel without an obligation may lose this much of its clearance
         compared with standing on (or must keep ``pass_clearance_m``).
     rejoin_angle_deg: approach angle back to the route once every role is released.
+    rejoin_clearance_m: ... when the way back keeps every vessel at least this clear, and at
+        least the declared separation + ``stand_on_margin_m`` (else the boat runs on parallel
+        to the route until it does); going straight in to the goal, the latter (the
+        prediction ends on arrival). 10 m: the overtaking clearance, so that a vessel just
+        overtaken is cut in ahead of no closer than it was passed (Rule 13).
+    overtaking_clearance_m: the clearance an overtaking manoeuvre gives the vessel overtaken
+        (Rule 13 asks to keep out of its way and names no distance; at a closing speed of a
+        few tenths of a m/s the 20 m pass clearance doubles the time lost). Twice the usual
+        declared separation.
     rejoined_m: within this cross-track the route reference is used again.
     approach_lookahead_m: the reference's heading offset is atan2(cross-track gap, this),
         clipped to the approach angle: it eases onto the offset track instead of a corner.
@@ -125,9 +135,12 @@ class ColregConfig:
     speed_factors: tuple[float, ...] = (1.0, 0.6, 0.3)
     prediction_horizon_s: float = 120.0
     prediction_step_s: float = 1.0
+    min_prediction_s: float = 10.0
     hysteresis_m: float = 3.0
     harm_tolerance_m: float = 1.0
     rejoin_angle_deg: float = 30.0
+    rejoin_clearance_m: float = 10.0
+    overtaking_clearance_m: float = 10.0
     rejoined_m: float = 1.0
     approach_lookahead_m: float = 10.0
     reference_turn_rate_deg_s: float = 10.0
@@ -219,6 +232,7 @@ class _Obligation:
     port_to_port: bool  # must have it on own port side at the CPA (head-on)
     tcpa_s: float
     side_fixed: bool = False  # the rules fix the side (see ``ColregPlanner._avoidance_side``)
+    overtaking: bool = False  # Rule 13: kept ``overtaking_clearance_m`` clear
 
 
 class ColregPlanner:
@@ -303,8 +317,11 @@ class ColregPlanner:
         route_speed = _leg_speed(guidance, prog)
         route_yaw = guidance.point_at(prog.along_m)[2]
         assessed = self.assessor.assess(
-            self._assessed_state(state, route_yaw, route_speed, prog.remaining_m, guidance),
+            self._assessed_state(
+                state, route_yaw, route_speed, prog.remaining_m, guidance, self._rejoining
+            ),
             [seen[i] for i in moving],
+            t_s,
         )
         by_index = dict(zip(moving, assessed, strict=True))
         # A latched side lasts as long as the role it was decided for (a released role that
@@ -337,6 +354,7 @@ class ColregPlanner:
                         port_to_port=a.role == "head_on",
                         tcpa_s=a.tcpa_s,
                         side_fixed=side == STARBOARD and a.role in _STARBOARD_ROLES,
+                        overtaking=a.role == "overtaking",
                     )
                 )
 
@@ -359,7 +377,17 @@ class ColregPlanner:
                 self._avoidance, prog, guidance, state, n_nodes, step_s, route_speed, cfg
             )
         else:
-            standing_on = any(d.action == ColregAction.STAND_ON for d in decisions)
+            # A stand-on vessel in the own stern sector (one coming up from astern, which keeps
+            # clear by Rule 13) does not hold the way back: the rejoin is checked against it
+            # below. One anywhere else does (Rule 17(a)(i), and 17(c): the way back is a turn
+            # towards the route, to port after a starboard manoeuvre).
+            stern = cfg.assessor.encounter.stern_sector_from_deg
+            standing_on = any(
+                d.action == ColregAction.STAND_ON
+                and d.assessment is not None
+                and abs(wrap_deg_180(d.assessment.relative_bearing_deg)) <= stern
+                for d in decisions
+            )
             if self._avoidance is not None:
                 self._rejoining = True
                 # The manoeuvre's track, kept while we stand on for a vessel (below).
@@ -384,11 +412,25 @@ class ColregPlanner:
             elif self._rejoining:
                 # Back at the rejoin angle; where the rejoin point would lie past the goal,
                 # straight to the goal instead (until the guidance's arrival takes over).
+                # Either way only once the way back keeps every vessel ``rejoin_clearance_m``
+                # clear (Rule 13: no cutting in ahead of a vessel just overtaken before it is
+                # safe); until then on, parallel to the route where the boat is.
                 run_m = abs(prog.cross_track_m) / math.tan(math.radians(cfg.rejoin_angle_deg))
                 goal_m = math.hypot(*(guidance.goal_xy - np.asarray(state[:2], dtype=float)))
+                to_goal = prog.remaining_m < run_m + cfg.approach_lookahead_m
                 if goal_m < 3.0 * guidance.config.arrival_radius_m:
                     self._rejoining = False
-                elif prog.remaining_m < run_m + cfg.approach_lookahead_m:
+                elif self._port_turn_held(prog, assessed) or not self._rejoin_is_clear(
+                    seen, moving, prog, guidance, route_speed, to_goal
+                ):
+                    c = prog.cross_track_m
+                    hold = Avoidance(
+                        PORT if c > 0.0 else STARBOARD, cfg.rejoin_angle_deg, abs(c), 1.0
+                    )
+                    ref = _avoidance_reference(
+                        hold, prog, guidance, state, n_nodes, step_s, route_speed, cfg
+                    )
+                elif to_goal:
                     ref = _goal_reference(state, guidance, n_nodes, step_s, route_speed)
                 else:
                     rejoin = Avoidance(STARBOARD, cfg.rejoin_angle_deg, 0.0, 1.0)
@@ -410,6 +452,66 @@ class ColregPlanner:
             )
         return ColregOutput(ref, tuple(decisions), self._avoidance, self._rejoining)
 
+    def _prediction_times(self, prog: RouteProgress, route_speed: float) -> np.ndarray:
+        """Prediction instants: over ``prediction_horizon_s``, but no further than the own ship's
+        arrival at the route speed (or ``min_prediction_s``). Predicted on from there, the boat
+        would sit at the goal while a vessel bound the same way sails over it, a conflict
+        that keeps it from ever going in, though the mission ends on arrival."""
+        cfg = self.config
+        arrive_s = (prog.remaining_m + abs(prog.cross_track_m)) / max(route_speed, 1e-3)
+        horizon = min(cfg.prediction_horizon_s, max(arrive_s, cfg.min_prediction_s))
+        return np.arange(0.0, horizon + 1e-9, cfg.prediction_step_s)
+
+    def _port_turn_held(self, prog: RouteProgress, assessed: list[Assessment]) -> bool:
+        """Rule 17(c): the way back from starboard of the route is a turn to port; it waits
+        while a vessel on the own port side is still closing, within twice the release
+        distance or with a CPA inside it (+ 10 m)."""
+        if prog.cross_track_m >= 0.0:
+            return False  # on the route's port side the way back is to starboard
+        release = self.config.assessor.release_distance_m
+        for a in assessed:
+            if a.side != "port":
+                continue
+            near = a.range_m - self.own_radius_m < 2.0 * release
+            if a.tcpa_s > 0.0 and (near or a.cpa_m - self.own_radius_m < release + 10.0):
+                return True
+        return False
+
+    def _rejoin_is_clear(
+        self,
+        seen: list[_Seen],
+        moving: list[int],
+        prog: RouteProgress,
+        guidance: RouteGuidance,
+        route_speed: float,
+        to_goal: bool,
+    ) -> bool:
+        """The way back to the route (or straight to the goal) keeps every moving vessel at
+        least ``rejoin_clearance_m`` clear over the prediction horizon, or no less clear than
+        holding on parallel would (a vessel closing from astern is not waited for)."""
+        cfg = self.config
+        if not moving:
+            return True
+        route = _Route(guidance)
+        times = self._prediction_times(prog, route_speed)
+        c = prog.cross_track_m
+        back = Avoidance(STARBOARD, cfg.rejoin_angle_deg, 0.0, 1.0)
+        hold = Avoidance(PORT if c > 0.0 else STARBOARD, cfg.rejoin_angle_deg, abs(c), 1.0)
+        if to_goal:
+            # Straight at the goal: the approach angle that reaches the route at its end.
+            angle = math.degrees(math.atan2(abs(c), max(prog.remaining_m, 1e-3)))
+            back = Avoidance(STARBOARD, min(max(angle, 1.0), 90.0), 0.0, 1.0)
+        xy, _, _ = _predict_candidates(
+            [back, hold], prog.along_m, c, route, route_speed, times, back.approach_deg
+        )
+        clr, _ = _clearances(xy, [seen[i] for i in moving], times, self.own_radius_m)
+        close = self.min_separation_m + cfg.stand_on_margin_m
+        # Going in to the goal, the prediction ends on arrival: the declared separation (with
+        # the margin) is enough then; on the way back to the route, the rejoin clearance.
+        need = close if to_goal else max(cfg.rejoin_clearance_m, close)
+        ok = (clr[0] >= need) | (clr[0] >= clr[1] - cfg.harm_tolerance_m)
+        return bool(np.all(ok))
+
     def _assessed_state(
         self,
         state: np.ndarray,
@@ -417,16 +519,22 @@ class ColregPlanner:
         route_speed: float,
         remaining_m: float,
         guidance: RouteGuidance,
+        rejoining: bool = False,
     ) -> np.ndarray:
         """Own state for the assessor: a boat still getting up to speed is judged on its route.
 
-        Not at the route's end: a boat that has stopped there (beside the goal, say, at the end
+        The same while rejoining (see below). Not at the route's end: a boat that has stopped
+        there (beside the goal, say, at the end
         of an offset track) would be judged as sailing on past it at route speed, into risks
         that never end, and a give-way manoeuvre that holds it there.
         """
         s = np.asarray(state, dtype=float).copy()
         route_left = remaining_m > guidance.config.arrival_radius_m
-        if route_left and s[3] < self.config.slow_start_ratio * route_speed:
+        # On the way back to the route, too: the rejoin resumes the route, and judged from
+        # its slant towards the route a vessel just passed astern would look like a new risk
+        # (a crossing stand-on vessel on the own quarter) and hold the boat beside the route.
+        slow = s[3] < self.config.slow_start_ratio * route_speed
+        if route_left and (slow or rejoining):
             s[2], s[3], s[4] = route_yaw, route_speed, 0.0
         return s
 
@@ -486,7 +594,7 @@ class ColregPlanner:
         if latched is not None and latched.side != side:
             latched = None
         route = _Route(guidance)
-        times = np.arange(0.0, cfg.prediction_horizon_s + 1e-9, cfg.prediction_step_s)
+        times = self._prediction_times(prog, route_speed)
         others = [seen[i] for i in moving]
         idx_of = {i: k for k, i in enumerate(moving)}
 
@@ -513,7 +621,8 @@ class ColregPlanner:
                     need = np.minimum(cfg.pass_clearance_m, base_clr[j] - cfg.harm_tolerance_m)
                     margin = np.minimum(margin, clr[:, j] - need)
                     continue
-                m = clr[:, j] - cfg.pass_clearance_m
+                need_j = cfg.overtaking_clearance_m if o.overtaking else cfg.pass_clearance_m
+                m = clr[:, j] - need_j
                 rows = np.arange(len(candidates))
                 p_own = xy[rows, k_min[:, j]]
                 p_oth = np.array([seen[i].x_m, seen[i].y_m]) + np.outer(
@@ -670,6 +779,11 @@ def _clearances(
     traj = p[:, None, :] + times[None, :, None] * v[:, None, :]  # (V, T, 2)
     diff = xy[:, None, :, :] - traj[None, :, :, :]  # (P, V, T, 2)
     dist = np.hypot(diff[..., 0], diff[..., 1]) - own_radius_m - r[None, :, None]
+    # Once a prediction has come to rest at the route's end the mission is over: what a vessel
+    # does near the goal after that is not the manoeuvre's concern.
+    step = np.hypot(*np.moveaxis(np.diff(xy, axis=1), -1, 0))  # (P, T-1)
+    done = np.concatenate([np.zeros((xy.shape[0], 1), dtype=bool), step < 1e-9], axis=1)
+    dist = np.where(done[:, None, :], np.inf, dist)
     k = np.argmin(dist, axis=2)
     return np.take_along_axis(dist, k[..., None], axis=2)[..., 0], k
 

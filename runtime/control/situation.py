@@ -131,14 +131,19 @@ class RiskConfig:
 class AssessorConfig:
     """Parameters of ``Assessor``.
 
-    release_distance_m: a held role is released once the range is opening and the clearance
-        (centre range less both radii) exceeds this; at least ``risk.safety_distance_m``.
+    release_distance_m: a held role is released once the vessel is past and clear by the
+        rules' own terms: the CPA is in the past (the range is opening, not closing) and the
+        clearance (centre range less both radii) exceeds this, the safe distance of the risk
+        test (``risk.safety_distance_m``, 20 m, by default; at least that).
+    overtaking_release_s: an overtaking role also ends (without the own ship forward of the
+        other's beam) once the range has kept opening this long beyond ``release_distance_m``.
     own_radius_m: own hull's radius, from the vessel profile (0 = clearances centre-to-centre).
     """
 
     encounter: EncounterConfig = field(default_factory=EncounterConfig)
     risk: RiskConfig = field(default_factory=RiskConfig)
-    release_distance_m: float = 30.0
+    release_distance_m: float = 20.0
+    overtaking_release_s: float = 10.0
     own_radius_m: float = 0.0
 
     def __post_init__(self) -> None:
@@ -327,6 +332,18 @@ def _classify(
     return "crossing_stand_on"
 
 
+def _forward_of_beam(
+    p_t: np.ndarray, v_t: np.ndarray, p_o: np.ndarray, cfg: EncounterConfig
+) -> bool:
+    """The own ship is forward of the other's beam: an overtaking vessel is *past* it (Rule
+    13(d)). Slowing or turning away while still astern of it opens the range for a moment,
+    which is not passing it."""
+    if float(math.hypot(*v_t)) < cfg.stationary_speed_m_s:
+        return True
+    bearing = relative_bearing_deg(p_t, math.atan2(v_t[1], v_t[0]), p_o)
+    return bearing <= 90.0 or bearing >= 270.0
+
+
 def _own_pose(own_state: Sequence[float] | np.ndarray) -> tuple[np.ndarray, float, np.ndarray]:
     """Own position, yaw and ENU velocity from the state [x, y, yaw, u, v, r]."""
     s = np.asarray(own_state, dtype=float).reshape(-1)
@@ -378,7 +395,8 @@ class Assessor:
     geometry is not ``none``. From then on the role is held, whatever the geometry says (it
     jitters at sector boundaries with noisy tracks, and our own avoiding turn changes the
     relative bearing), until the vessel is past and clear: the range is opening (TCPA 0) and
-    the clearance exceeds ``release_distance_m``. Only then can a new role be assigned, and as
+    the clearance exceeds ``release_distance_m``; a vessel we overtake is past only once we
+    are forward of its beam (Rule 13(d)). Only then can a new role be assigned, and as
     the range is opening none is until the vessels close again. A vessel absent from a call
     loses its role (its track expired).
     """
@@ -386,15 +404,22 @@ class Assessor:
     def __init__(self, config: AssessorConfig | None = None) -> None:
         self.config = config or AssessorConfig()
         self._roles: dict[Hashable, Encounter] = {}
+        self._opening_since: dict[Hashable, float] = {}  # overtaking: range opening since t
 
     def role(self, vessel_id: Hashable) -> Encounter:
         """The role currently held towards ``vessel_id`` (``none`` if there is none)."""
         return self._roles.get(vessel_id, "none")
 
     def assess(
-        self, own_state: Sequence[float] | np.ndarray, vessels: Iterable[OtherVessel]
+        self,
+        own_state: Sequence[float] | np.ndarray,
+        vessels: Iterable[OtherVessel],
+        t_s: float | None = None,
     ) -> list[Assessment]:
-        """Assess every vessel against own state [x, y, yaw, u, v, r]; input order is kept."""
+        """Assess every vessel against own state [x, y, yaw, u, v, r]; input order is kept.
+
+        ``t_s`` (the time of the state) lets an overtaking role end on a range that has kept
+        opening for ``overtaking_release_s`` (see ``_forward_of_beam``)."""
         cfg = self.config
         p_o, yaw, v_o = _own_pose(own_state)
         # Own velocity over ground (with sway) serves CPA and closing; the sectors are judged
@@ -413,8 +438,21 @@ class Assessor:
 
             held = self._roles.get(vessel.id)
             past_and_clear = tcpa_s <= 0.0 and range_m - combined_radius_m > cfg.release_distance_m
+            if held == "overtaking":
+                # Past: forward of its beam, or a range that has kept opening for a while (a
+                # vessel we do not gain on is not being overtaken any more).
+                if not past_and_clear or t_s is None:
+                    self._opening_since.pop(vessel.id, None)
+                else:
+                    self._opening_since.setdefault(vessel.id, t_s)
+                opening_s = t_s - self._opening_since.get(vessel.id, t_s) if t_s else 0.0
+                past_and_clear = past_and_clear and (
+                    _forward_of_beam(p_t, v_t, p_o, cfg.encounter)
+                    or opening_s >= cfg.overtaking_release_s
+                )
             if held is not None and past_and_clear:
                 del self._roles[vessel.id]
+                self._opening_since.pop(vessel.id, None)
                 held = None
             if held is None and risk and geometry != "none":
                 held = geometry
@@ -434,4 +472,5 @@ class Assessor:
             )
         for gone in set(self._roles) - seen:
             del self._roles[gone]
+            self._opening_since.pop(gone, None)
         return out

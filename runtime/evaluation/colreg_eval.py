@@ -36,6 +36,8 @@ HEAD_ON = "head_on"  # Rule 14
 CROSSING_GIVE_WAY = "crossing_give_way"  # Rules 15, 16
 CROSSING_STAND_ON = "crossing_stand_on"  # Rules 15, 17
 NO_RULE = "none"  # no risk at detection, opening range, or never within range
+GIVE_WAY = (OVERTAKING, CROSSING_GIVE_WAY, HEAD_ON)
+STAND_ON = (OVERTAKEN, CROSSING_STAND_ON)
 
 
 @dataclass(frozen=True)
@@ -285,6 +287,23 @@ def evaluate_run(
         e = evaluate_pair(t, own_xy, own_v_enu, xy, v, radii, cfg)
         e["index"] = j
         encounters.append(e)
+    # Several vessels: where the own ship gives way to one while it would stand on for another,
+    # the rules ask nothing clear of the stand-on pair (Rule 2(b)); its course and speed
+    # penalties are then not counted (the port-turn and safety terms still are).
+    give_way = [e for e in encounters if e["situation"] in GIVE_WAY]
+    for e in encounters:
+        if e["situation"] in STAND_ON and give_way:
+            e["conflict"] = True
+            p = e["penalties"]
+            cfg_ = cfg or EvalConfig()
+            safety = e["safety"]
+            score = (
+                1.0
+                - cfg_.gamma_17_safety * (1.0 - safety)
+                - cfg_.gamma_17_port_turn * p["port_turn"]
+            )
+            e["score"] = round(max(0.0, min(1.0, score)), 3)
+            e["violation"] = bool(e["score"] < cfg_.pass_score)
     rule = [e for e in encounters if e["situation"] != NO_RULE]
     return {
         "method": "woerner2019",

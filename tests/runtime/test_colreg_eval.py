@@ -98,3 +98,16 @@ def test_overtaking_and_no_rule():
         evaluate_pair(T, *_own_turning(500.0, 0.0, 600.0), far_xy, far_v, 4.0)["situation"]
         == NO_RULE
     )
+
+
+def test_stand_on_course_penalties_are_left_out_while_giving_way_to_another():
+    from seadrone.runtime.evaluation.colreg_eval import evaluate_run
+
+    own_xy, own_v = _own_turning(5.0, 40.0, 60.0)
+    head_on = _straight(0.0, 240.0, 180.0, 1.5)
+    from_port = _straight(-120.0, 120.0, 90.0, 1.5)
+    out = evaluate_run(T, own_xy, own_v, [(*head_on, 4.0), (*from_port, 4.0)])
+    ho, so = out["encounters"]
+    assert ho["situation"] == HEAD_ON and so["situation"] == CROSSING_STAND_ON
+    assert so["conflict"] and so["penalties"]["course_change"] == 1.0
+    assert not so["violation"] and out["violations"] == 0

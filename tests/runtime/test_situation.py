@@ -304,17 +304,17 @@ def test_role_does_not_flip_when_geometry_jitters_at_a_sector_boundary(boundary:
 def test_role_is_released_once_passed_and_clear() -> None:
     # Own north at 2 m/s from the origin, the other west at 2 m/s from (60, 60): they would
     # meet at t = 30 s. Past the CPA the range is sqrt(2)(2t - 60), above the default release
-    # distance (30 m) from t = 40.6 s on.
+    # distance (the risk safety distance, 20 m) from t = 37.1 s on.
     assessor = Assessor()
     roles = {}
     for t in range(0, 101):
         state = _state(0.0, 2.0 * t, 0.0, 2.0)
         (a,) = assessor.assess(state, [_track(60.0 - 2.0 * t, 60.0, -2.0, 0.0)])
         roles[t] = a.role
-        if 30 < t <= 40:
+        if 30 < t <= 37:
             assert a.geometry == "none"  # opening, yet the role is held
-    assert all(roles[t] == "crossing_give_way" for t in range(0, 41))
-    assert all(roles[t] == "none" for t in range(41, 101))
+    assert all(roles[t] == "crossing_give_way" for t in range(0, 38))
+    assert all(roles[t] == "none" for t in range(38, 101))
     assert assessor.role(1) == "none"
 
 
