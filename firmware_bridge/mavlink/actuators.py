@@ -56,6 +56,7 @@ class NeutralReason(enum.Enum):
     NO_MISSION = "no mission to fly"
     STEP_OVERRUN = "control step overran the fallback horizon"
     UNSAFE_PARAMS = "vehicle failsafe parameters unsafe"
+    VEHICLE_CONFIG = "vehicle parameters would not put our thrust on the motors"
 
 
 @dataclass(frozen=True)

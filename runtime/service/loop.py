@@ -337,6 +337,9 @@ class ControlLoop:
         unsafe = self.session.unsafe
         if unsafe is not None:
             return NeutralReason.UNSAFE_PARAMS, unsafe
+        misconfigured = self.session.misconfigured
+        if misconfigured is not None:
+            return NeutralReason.VEHICLE_CONFIG, misconfigured
         if not vehicle.armed:
             return NeutralReason.DISARMED, "vehicle disarmed"
         if vehicle.custom_mode != self.config.vehicle.custom_mode:

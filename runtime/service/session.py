@@ -22,6 +22,7 @@ from seadrone.firmware_bridge.mavlink.ardupilot import RECOMMENDED_ARDUPILOT_PAR
 from seadrone.firmware_bridge.mavlink.codec import Message
 from seadrone.firmware_bridge.mavlink.link import CommandRefused, Link, LinkError, MessageTimeout
 from seadrone.firmware_bridge.mavlink.telemetry import DEFAULT_MESSAGE_RATES_HZ
+from seadrone.firmware_bridge.mavlink.vehicle_check import check_over_link
 from seadrone.runtime.service.config import RuntimeConfig
 from seadrone.runtime.service.log import emit
 
@@ -96,6 +97,9 @@ class VehicleSession:
         self._lock = threading.Lock()
         self._baseline: dict[str, float] = {}
         self._unsafe: dict[str, str] = {}
+        # Parameters of the thrust path and failsafes that vehicle_check found wrong (name ->
+        # one line: found, needed, why); the loop sends only neutral while there are any.
+        self._misconfigured: dict[str, str] = {}
         self._rebooted = threading.Event()
         self._boot_ms = -1
         self._behind = 0
@@ -107,6 +111,47 @@ class VehicleSession:
         """Why the vehicle's failsafe parameters are unsafe now, or None."""
         with self._lock:
             return "; ".join(self._unsafe.values()) or None
+
+    @property
+    def misconfigured(self) -> str | None:
+        """The parameters that would drive the thrusters wrongly (names), or None."""
+        with self._lock:
+            return ", ".join(self._misconfigured) or None
+
+    def _vehicle_check(self) -> None:
+        """Every parameter the thrust path and the failsafe depend on, against what the
+        profile needs (firmware_bridge/mavlink/vehicle_check.py): one log line per parameter
+        that fails or warns; failures keep the thrust neutral until they are put right."""
+        check = check_over_link(
+            self.link, self.config.vehicle.profile.pwm, self.config.link.source_system
+        )
+        failing = {v.name: v.line() for v in check.failures()}
+        with self._lock:
+            changed = failing != self._misconfigured
+            self._misconfigured = failing
+        if not changed:
+            return
+        for v in check.failures() + check.warnings():
+            emit(
+                logging.WARNING,
+                "vehicle_check",
+                v.line(),
+                ok=v.ok,
+                param=v.name,
+                found=v.found,
+                needed=v.needed,
+            )
+        if failing:
+            emit(
+                logging.WARNING,
+                "vehicle_check",
+                f"neutral only: the vehicle's {', '.join(failing)} would drive the thrusters "
+                "wrongly (doctor tells the same; apply_recommended_params = true sets them)",
+                ok=False,
+                params=sorted(failing),
+            )
+        else:
+            emit(logging.INFO, "vehicle_check", "vehicle parameters fit the thrust path", ok=True)
 
     def start(self) -> VehicleSession:
         self._thread = self.link.clock.start_thread(self._run, "vehicle-session")
@@ -200,9 +245,16 @@ class VehicleSession:
         return out
 
     def _check_params(self) -> None:
-        """The periodic re-read: each PARAM_VALUE answer goes through :meth:`_note_param`."""
+        """The periodic re-read: each PARAM_VALUE answer goes through :meth:`_note_param`;
+        while the vehicle check failed, the whole check again (a fix is seen within one
+        period)."""
         self._next_check_s = self.link.clock.now_s() + self.param_check_period_s
         self.param_checks += 1
+        if self.misconfigured is not None:
+            try:
+                self._vehicle_check()
+            except LinkError:
+                return
         with self._lock:
             names = list(self._baseline)
         for name in names:
@@ -230,6 +282,7 @@ class VehicleSession:
         with self._lock:
             self._baseline = watched
             self._unsafe.clear()
+        self._vehicle_check()
         emit(
             logging.INFO,
             "vehicle_setup",
