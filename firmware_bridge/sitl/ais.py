@@ -88,12 +88,15 @@ class AisReceiver:
         self.fixed_interval_s = fixed_interval_s
         rng = np.random.default_rng(seed + 301)
         self.items = [_Item() for _ in self.vessels]
-        for i, item in enumerate(self.items):
-            # The first report comes at a seeded phase within the vessel's interval: a
-            # receiver that has just started hears each vessel when it next transmits.
-            item.next_report_s = float(rng.uniform(0.0, self._interval(i, 0.0)))
-        self._send_index = -1
         self.reports = 0
+        for i, item in enumerate(self.items):
+            # A scenario's vessels were there before it starts: the receiver has heard each
+            # one (its report is on the list at t = 0), and each transmits next at a seeded
+            # phase within its interval, so reports do not all fall on the same instant.
+            item.info = self._message(i, 0.0)
+            item.next_report_s = float(rng.uniform(0.0, self._interval(i, 0.0)))
+            self.reports += 1
+        self._send_index = -1
 
     def _interval(self, index: int, world_s: float) -> float:
         if self.fixed_interval_s is not None:

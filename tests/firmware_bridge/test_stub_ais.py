@@ -48,11 +48,18 @@ def test_requested_one_vessel_per_message_new_reports_then_30_s_resends_with_tsl
     # Under way at 3 m/s (5.8 kn): a new report every 10 s, each sent once, tslc 0.
     fresh = [t for t, msg in moving if msg.tslc == 0]
     gaps = [b - a for a, b in zip(fresh, fresh[1:], strict=False)]
-    assert len(fresh) >= 38 and all(abs(g - 10.0) < 0.6 for g in gaps), gaps
+    # The first is the report the receiver heard before the run; the next comes at the
+    # vessel's seeded phase, and from then on every 10 s.
+    assert fresh[0] < 0.1
+    assert len(fresh) >= 38 and all(abs(g - 10.0) < 0.6 for g in gaps[1:]), gaps
     # At anchor: a report every 3 min; in between re-sent every 30 s with tslc its age.
     assert anchored
     stale = [msg.tslc for _, msg in anchored if msg.tslc > 0]
-    assert stale and all(s % 30 in (0, 1) or s % 30 == 29 for s in stale), stale
+    tslc = [msg.tslc for _, msg in anchored]
+    # Each re-send of the same report is ~30 s after the previous one (a send slot at 2 Hz
+    # late at most), so its tslc grows by 30-31 s until the next report resets it to 0.
+    steps = [b - a for a, b in zip(tslc, tslc[1:], strict=False) if b > 0]
+    assert stale and steps and all(30 <= s <= 31 for s in steps), tslc
     assert max(stale) < 180
     # Positions are those of the report, not of now.
     t0, first = moving[0]
