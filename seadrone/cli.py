@@ -209,7 +209,12 @@ def cmd_hil(args: argparse.Namespace) -> int:
         solver_backend=args.solver,
     )
     try:
-        run = run_hil(sc, options)
+        if args.lockstep:
+            from seadrone.runtime.evaluation.lockstep import run_lockstep
+
+            run = run_lockstep(sc, options)  # simulated time, in this process
+        else:
+            run = run_hil(sc, options)
     except HilError as e:
         print(f"seadrone hil: {e}", file=sys.stderr)
         return ExitCode.FAILED
@@ -219,7 +224,8 @@ def cmd_hil(args: argparse.Namespace) -> int:
     if args.plot:
         from seadrone.runtime.evaluation.plot import plot_run
 
-        plot_run(run.scenario, run.history, args.plot, title=f"HIL {args.baud} baud")
+        title = "HIL lockstep" if args.lockstep else f"HIL {args.baud} baud"
+        plot_run(run.scenario, run.history, args.plot, title=title)
     print(HIL_HEADER)
     print(_hil_summary(r))
     if run.runtime_exit_code != 0:
@@ -237,7 +243,7 @@ def _hil_summary(r: ResultJson) -> str:
     lat = r.get("latency_ms") or {"median": math.nan, "p99": math.nan, "max": math.nan}
     misses = r.get("deadline_misses")
     return (
-        _summary(r) + f" {r['baud']:>6} {lat['median']:>7.1f} {lat['p99']:>7.1f} "
+        _summary(r) + f" {r.get('baud', '-'):>6} {lat['median']:>7.1f} {lat['p99']:>7.1f} "
         f"{lat['max']:>7.1f} {'-' if misses is None else misses:>4}"
     )
 
@@ -770,6 +776,12 @@ def build_parser() -> argparse.ArgumentParser:
         choices=BACKENDS,
         default="ipopt",
         help="the runtime's MPC backend ([solver] backend)",
+    )
+    h.add_argument(
+        "--lockstep",
+        action="store_true",
+        help="the real runtime vs the stub in this process on simulated time "
+        "(runtime/evaluation/lockstep.py): deterministic, faster than real time",
     )
     h.set_defaults(func=cmd_hil)
     _add_doctor(sub)
