@@ -396,7 +396,10 @@ class ColregPlanner:
             ref = guidance_ref
             if self._rejoining and (arrived or abs(prog.cross_track_m) <= cfg.rejoined_m):
                 self._rejoining = False
-            if not (self._rejoining and standing_on):
+            port_held = self._rejoining and self._port_turn_held(
+                prog, [(a, seen[i]) for i, a in by_index.items()], route_yaw
+            )
+            if not (self._rejoining and (standing_on or port_held)):
                 self._held = None
             if self._rejoining and standing_on:
                 # Rule 17(a)(i): while we stand on for a vessel, we keep course and speed, so
@@ -420,9 +423,15 @@ class ColregPlanner:
                 to_goal = prog.remaining_m < run_m + cfg.approach_lookahead_m
                 if goal_m < 3.0 * guidance.config.arrival_radius_m:
                     self._rejoining = False
-                elif self._port_turn_held(prog, assessed) or not self._rejoin_is_clear(
-                    seen, moving, prog, guidance, route_speed, to_goal
-                ):
+                elif port_held:
+                    # Not even straightening up beside the route (a turn to port too): on
+                    # along the finished manoeuvre's track.
+                    c = prog.cross_track_m
+                    hold = self._held or Avoidance(STARBOARD, cfg.rejoin_angle_deg, abs(c), 1.0)
+                    ref = _avoidance_reference(
+                        hold, prog, guidance, state, n_nodes, step_s, route_speed, cfg
+                    )
+                elif not self._rejoin_is_clear(seen, moving, prog, guidance, route_speed, to_goal):
                     c = prog.cross_track_m
                     hold = Avoidance(
                         PORT if c > 0.0 else STARBOARD, cfg.rejoin_angle_deg, abs(c), 1.0
@@ -462,18 +471,27 @@ class ColregPlanner:
         horizon = min(cfg.prediction_horizon_s, max(arrive_s, cfg.min_prediction_s))
         return np.arange(0.0, horizon + 1e-9, cfg.prediction_step_s)
 
-    def _port_turn_held(self, prog: RouteProgress, assessed: list[Assessment]) -> bool:
+    def _port_turn_held(
+        self, prog: RouteProgress, assessed: list[tuple[Assessment, _Seen]], route_yaw: float
+    ) -> bool:
         """Rule 17(c): the way back from starboard of the route is a turn to port; it waits
-        while a vessel on the own port side is still closing, within twice the release
-        distance or with a CPA inside it (+ 10 m)."""
+        while a crossing vessel (course more than 67.5° off the route's) on the own port side
+        is within the release distance (+ 5 m), or any vessel there is still closing within
+        twice the release distance or with a CPA inside it (+ 10 m)."""
         if prog.cross_track_m >= 0.0:
             return False  # on the route's port side the way back is to starboard
         release = self.config.assessor.release_distance_m
-        for a in assessed:
+        for a, v in assessed:
             if a.side != "port":
                 continue
-            near = a.range_m - self.own_radius_m < 2.0 * release
-            if a.tcpa_s > 0.0 and (near or a.cpa_m - self.own_radius_m < release + 10.0):
+            gap = a.range_m - self.own_radius_m
+            course = math.atan2(v.vy_m_s, v.vx_m_s)
+            crossing = abs(math.remainder(course - route_yaw, 2.0 * math.pi)) > math.radians(67.5)
+            if crossing and gap < release + 5.0:
+                return True  # a crossing vessel not yet clear, whichever way the range goes
+            if a.tcpa_s > 0.0 and (
+                gap < 2.0 * release or a.cpa_m - self.own_radius_m < release + 10.0
+            ):
                 return True
         return False
 
