@@ -62,7 +62,6 @@ import threading
 from collections import Counter, deque
 from dataclasses import dataclass, field
 from pathlib import Path
-from types import FrameType
 from typing import Any
 
 import numpy as np
@@ -95,7 +94,7 @@ from seadrone.runtime.control.state_filter import Plausibility
 from seadrone.runtime.service.config import RuntimeConfig
 from seadrone.runtime.service.feeds import CurrentFeed, MissionFeed, Traffic
 from seadrone.runtime.service.log import emit, jsonable, percentiles_ms, structured_logging
-from seadrone.runtime.service.notifier import ServiceNotifier
+from seadrone.runtime.service.notifier import ServiceNotifier, StopRequest
 from seadrone.runtime.service.sender import CommandSender, decay
 from seadrone.runtime.service.session import VehicleSession
 
@@ -747,18 +746,6 @@ class ControlLoop:
 # --- the process -------------------------------------------------------------------------
 
 
-@dataclass
-class _StopRequest:
-    event: threading.Event = field(default_factory=threading.Event)
-    reason: str = ""
-
-    def handler(self, signum: int, _frame: FrameType | None) -> None:
-        # Runs in the main thread between bytecodes: only record and wake the loop.
-        if not self.reason:
-            self.reason = signal.Signals(signum).name
-        self.event.set()
-
-
 def run_runtime(
     config: RuntimeConfig,
     sim_arm: bool = False,
@@ -772,7 +759,7 @@ def run_runtime(
     Raises ``SolverLoadError`` (the CLI's exit 3) before anything is sent.
     """
 
-    request = _StopRequest(stop or threading.Event())
+    request = StopRequest(stop or threading.Event())
     with structured_logging(config.log.path, config.log.file_level, config.log.stderr_level):
         solver = MpcSolver.load(
             config.vehicle.profile,

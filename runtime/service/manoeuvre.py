@@ -55,7 +55,6 @@ import threading
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from types import FrameType
 from typing import Any
 
 from seadrone.exit_codes import ExitCode
@@ -72,6 +71,7 @@ from seadrone.firmware_bridge.vessel.profile import VesselProfile
 from seadrone.firmware_bridge.vessel.settings import Table, load_toml, write_json_atomic
 from seadrone.runtime.service.config import RuntimeConfig, parse_runtime_config
 from seadrone.runtime.service.log import emit, jsonable, structured_logging
+from seadrone.runtime.service.notifier import StopRequest
 from seadrone.runtime.service.session import VehicleSession
 
 _GPI, _ATT, _LPN = "GLOBAL_POSITION_INT", "ATTITUDE", "LOCAL_POSITION_NED"
@@ -562,17 +562,6 @@ def telemetry_for(config: RuntimeConfig) -> Telemetry:
     )
 
 
-@dataclass
-class _StopRequest:
-    event: threading.Event = field(default_factory=threading.Event)
-    reason: str = ""
-
-    def handler(self, signum: int, _frame: FrameType | None) -> None:
-        if not self.reason:
-            self.reason = signal.Signals(signum).name
-        self.event.set()
-
-
 def run_manoeuvre(
     config: RuntimeConfig,
     kind: str,
@@ -584,7 +573,7 @@ def run_manoeuvre(
     """``seadrone manoeuvre``: open the link, run the programme, neutral, release, close.
     Exit code 0 when the programme completed, 1 when it aborted or never started."""
     prog = programme(kind, config.vehicle.profile, settings.level, settings.seed)
-    request = _StopRequest(stop or threading.Event())
+    request = StopRequest(stop or threading.Event())
     with structured_logging(config.log.path, config.log.file_level, config.log.stderr_level):
         previous: dict[signal.Signals, Any] = {}
         if threading.current_thread() is threading.main_thread():

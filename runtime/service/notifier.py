@@ -1,12 +1,16 @@
-"""The one place that talks to systemd (:mod:`.sdnotify`); a failure never stops the loop."""
+"""The process and its supervisor: systemd notifications (:mod:`.sdnotify`; a failure never
+stops the loop) and the stop signals (SIGINT, SIGTERM, SIGHUP) that end a run."""
 
 from __future__ import annotations
 
 import importlib
 import logging
 import math
+import signal
+import threading
 from collections.abc import Callable
-from types import ModuleType
+from dataclasses import dataclass, field
+from types import FrameType, ModuleType
 from typing import Any
 
 log = logging.getLogger(__name__)
@@ -59,3 +63,17 @@ class ServiceNotifier:
 
     def stopping(self, reason: str) -> None:
         self._notify(stopping=True, status=f"stopping: {reason}")
+
+
+@dataclass
+class StopRequest:
+    """Set by a signal handler; the loop sees ``event`` and says ``reason`` (the signal)."""
+
+    event: threading.Event = field(default_factory=threading.Event)
+    reason: str = ""
+
+    def handler(self, signum: int, _frame: FrameType | None) -> None:
+        # Runs in the main thread between bytecodes: only record and wake the loop.
+        if not self.reason:
+            self.reason = signal.Signals(signum).name
+        self.event.set()
