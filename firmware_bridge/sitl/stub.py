@@ -85,6 +85,7 @@ from seadrone.firmware_bridge.sitl.pty import PtyPair, open_pty_pair
 from seadrone.firmware_bridge.sitl.traffic import Maneuver, TrafficMotion
 from seadrone.firmware_bridge.sitl.vehicle import RoverVehicle, VehicleControl
 from seadrone.firmware_bridge.vessel.frames import (
+    SIMULATION_ORIGIN,
     GeodeticOrigin,
     course_rad_to_yaw_rad,
     enu_to_geodetic,
@@ -236,7 +237,7 @@ class StubWorld:
     profile: VesselProfile = field(default_factory=_default_profile)
     start_state: Sequence[float] = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
     start_thrust_n: Sequence[float] = (0.0, 0.0)
-    origin: GeodeticOrigin = field(default_factory=lambda: GeodeticOrigin(63.4389, 10.3995))
+    origin: GeodeticOrigin = SIMULATION_ORIGIN
     obstacles: list[StubObstacle] = field(default_factory=list)
     current_enu_m_s: tuple[float, float] = (0.0, 0.0)
     gps_position_std_m: float = 0.2
@@ -1479,7 +1480,11 @@ def _parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     p.add_argument(
         "--start", default="0,0,0", metavar="X,Y,YAW_DEG", help="start pose, ENU metres and degrees"
     )
-    p.add_argument("--origin", default="63.4389,10.3995", metavar="LAT,LON")
+    p.add_argument(
+        "--origin",
+        default=f"{SIMULATION_ORIGIN.latitude_deg},{SIMULATION_ORIGIN.longitude_deg}",
+        metavar="LAT,LON",
+    )
     p.add_argument("--current", default="0,0", metavar="EAST,NORTH", help="water current, m/s")
     p.add_argument(
         "--obstacle",

@@ -62,7 +62,11 @@ from seadrone.firmware_bridge.sitl.stub import (
     StubWorld,
     cruise_thrust_n,
 )
-from seadrone.firmware_bridge.vessel.frames import GeodeticOrigin, yaw_rad_to_course_rad
+from seadrone.firmware_bridge.vessel.frames import (
+    SIMULATION_ORIGIN,
+    GeodeticOrigin,
+    yaw_rad_to_course_rad,
+)
 from seadrone.runtime.control.controller import parse_controller_config
 from seadrone.runtime.control.guidance import RouteGuidance
 from seadrone.runtime.control.route import (
@@ -75,7 +79,7 @@ from seadrone.runtime.evaluation.scenario import Scenario
 from seadrone.runtime.evaluation.simulate import traffic_free_times
 
 #: Where the HIL boat floats (the stub's default: Trondheim harbour).
-DEFAULT_ORIGIN = GeodeticOrigin(63.4389, 10.3995)
+DEFAULT_ORIGIN = SIMULATION_ORIGIN
 BITS_PER_BYTE = 10  # 8N1: start bit, 8 data bits, stop bit
 RECORD_PERIOD_S = 0.1
 #: The runtime is the real-time process of the pair; on the Pi its unit gives it priority
