@@ -1,6 +1,7 @@
-"""The runtime in a fresh virtual environment that has no casadi: installed as on the Pi
-(a regular, non-editable install of the runtime dependencies only), it loads the compiled
-solver and runs a closed loop."""
+"""The runtime in a fresh virtual environment that has no casadi: a regular, non-editable
+install of the runtime dependencies only (as on the Pi, but from the full payload, so that the
+closed loop can be run with ``simulate``), it loads the compiled solver and runs a closed loop.
+The boat's own payload, without the evaluation tools, is tests/deploy's."""
 
 from __future__ import annotations
 
@@ -24,12 +25,16 @@ def pi_venv(tmp_path_factory):
     py = root / "bin" / "python"
     pip = [str(py), "-m", "pip", "install", "-q", "--disable-pip-version-check"]
     subprocess.run(pip + RUNTIME_DEPS + ["setuptools>=68"], check=True)
-    # Installed from what `make deploy` ships (deploy/payload.sh), unpacked outside the
-    # checkout: the Pi's install, and setuptools' build/ folder stays out of the repository.
+    # Installed from deploy/payload.sh's full payload (the boat's leaves out simulate),
+    # unpacked outside the checkout, so setuptools' build/ folder stays out of the repository.
     src = root / "payload"
     src.mkdir()
     tarball = root / "payload.tar.gz"
-    subprocess.run([str(REPO / "deploy" / "payload.sh"), str(tarball)], check=True)
+    subprocess.run(
+        [str(REPO / "deploy" / "payload.sh"), str(tarball)],
+        check=True,
+        env={**os.environ, "PAYLOAD_SCOPE": "full"},
+    )
     subprocess.run(["tar", "-xzf", str(tarball), "-C", str(src)], check=True)
     subprocess.run(pip + ["--no-deps", "--no-build-isolation", str(src)], check=True, cwd=root)
     return root
