@@ -386,6 +386,27 @@ def cmd_montecarlo(args: argparse.Namespace) -> int:
         "code": mc.code_fingerprint(),
     }
     progress = sys.stderr.isatty() if args.progress is None else args.progress
+
+    def run(sink: Any, todo: list[int]) -> bool:
+        """The encounters ``todo`` into ``sink`` (a store or a list); False: no engine."""
+        try:
+            mc.run_into(
+                sink,
+                args.seed,
+                todo,
+                args.count,
+                space,
+                args.solver,
+                args.engine,
+                args.jobs,
+                args.address,
+                progress,
+            )
+        except mc.EngineUnavailable as e:
+            print(f"montecarlo: {e}", file=sys.stderr)
+            return False
+        return True
+
     if args.store:
         try:
             from seadrone.runtime.evaluation.mc_store import Store, StoreMismatch
@@ -412,21 +433,8 @@ def cmd_montecarlo(args: argparse.Namespace) -> int:
             if done:
                 print(f"montecarlo: {len(done)} stored, {len(todo)} to run", file=sys.stderr)
             try:
-                mc.run_into(
-                    store,
-                    args.seed,
-                    todo,
-                    args.count,
-                    space,
-                    args.solver,
-                    args.engine,
-                    args.jobs,
-                    args.address,
-                    progress,
-                )
-            except mc.EngineUnavailable as e:
-                print(f"montecarlo: {e}", file=sys.stderr)
-                return ExitCode.BAD_INPUT
+                if not run(store, todo):
+                    return ExitCode.BAD_INPUT
             except KeyboardInterrupt:
                 print(
                     f"montecarlo: interrupted; {len(store.done_indices())} of {args.count} "
@@ -440,23 +448,10 @@ def cmd_montecarlo(args: argparse.Namespace) -> int:
         rows = table.to_pylist() if args.html else table.select(keep).to_pylist()
     else:
         if args.summary_only:
+            print("montecarlo: --summary-only reads a run from --store DIR", file=sys.stderr)
             return ExitCode.BAD_INPUT
         rows = []
-        try:
-            mc.run_into(
-                rows,
-                args.seed,
-                list(range(args.count)),
-                args.count,
-                space,
-                args.solver,
-                args.engine,
-                args.jobs,
-                args.address,
-                progress,
-            )
-        except mc.EngineUnavailable as e:
-            print(f"montecarlo: {e}", file=sys.stderr)
+        if not run(rows, list(range(args.count))):
             return ExitCode.BAD_INPUT
         rows.sort(key=lambda r: r["index"])
     s = mc_report.summarise(rows, space)
