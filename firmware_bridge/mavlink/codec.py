@@ -13,7 +13,9 @@ import hashlib
 import logging
 import math
 import os
+import queue
 import struct
+import threading
 import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
@@ -153,12 +155,22 @@ _TLOG_STAMP = struct.Struct(">Q")
 
 #: ``.tlog`` defaults (issue 13, item 4): flushed at least once a second (SIGKILL loses at
 #: most ~1 s), rotated at 64 MiB, rotated files kept up to 512 MiB in total (the oldest go
-#: first). At 10 Hz telemetry a run writes ~23 MB/h, so that is ~20 h of history.
+#: first). At 10 Hz telemetry a run writes ~7 MB/h, so that is ~70 h of history.
 TLOG_FLUSH_PERIOD_S = 1.0
 TLOG_MAX_BYTES = 64 << 20
 TLOG_MAX_TOTAL_BYTES = 512 << 20
+#: Frames waiting for the writer thread: ~50 frames/s pass the link, so ~3 min of a stalled
+#: disk (about 1 MB held); beyond it new frames are dropped and counted.
+TLOG_QUEUE_FRAMES = 10_000
+
+#: How a ``.tlog`` file is opened (tests inject a slow or failing disk here).
+TlogOpener: TypeAlias = Callable[[Path], BinaryIO]
 
 _log = logging.getLogger(__name__)
+
+
+def _open_for_writing(path: Path) -> BinaryIO:
+    return path.open("wb")
 
 
 class TlogWriter:
@@ -167,9 +179,15 @@ class TlogWriter:
     before (a previous run's log) is first renamed to ``<stem>-<UTC start time>.tlog``
     beside it, never erased; the file is flushed at least every ``flush_period_s``; when it
     reaches ``max_bytes`` it is rotated the same way, and rotated files beyond
-    ``max_total_bytes`` are deleted oldest first. A failing or full disk degrades logging,
-    never the caller: the first error is one warning, every one is counted in ``errors``
-    (frames not written in ``dropped``), and the writer retries at the next flush period.
+    ``max_total_bytes`` are deleted oldest first.
+
+    The caller never waits for the disk: :meth:`write` stamps the frame and puts it in a
+    bounded queue (``queue_frames``); a writer thread does every write, flush, rotation and
+    reopen (a write blocks when the kernel throttles dirty pages or an SD card stalls, and
+    the link's senders are the control loop and the override sender). A full queue drops the
+    frame (``queue_dropped``). A failing or full disk degrades logging, never the caller: the
+    first error is one warning, every one is counted in ``errors`` (frames not written, for
+    either reason, in ``dropped``), and the writer retries at the next flush period.
     """
 
     def __init__(
@@ -178,20 +196,85 @@ class TlogWriter:
         flush_period_s: float = TLOG_FLUSH_PERIOD_S,
         max_bytes: int = TLOG_MAX_BYTES,
         max_total_bytes: int = TLOG_MAX_TOTAL_BYTES,
+        queue_frames: int = TLOG_QUEUE_FRAMES,
+        opener: TlogOpener | None = None,
     ) -> None:
         self.path = Path(path)
         self.flush_period_s = flush_period_s
         self.max_bytes = max_bytes
         self.max_total_bytes = max_total_bytes
+        self._opener = opener or _open_for_writing
         self.errors = 0
-        self.dropped = 0
+        self.written = 0  # frames handed to the file
+        self.queue_dropped = 0  # frames refused by a full queue (the caller's side)
+        self.write_dropped = 0  # frames the disk did not take (the writer's side)
         self.rotations = 0
         self._file: BinaryIO | None = None
         self._size = 0
+        self._dirty = False
         self._flushed_s = time.monotonic()
         self._retry_s = -math.inf
         self._closed = False
-        self._open()
+        self._queue: queue.Queue[bytes | None] = queue.Queue(queue_frames)
+        self._open()  # at start (the previous run's file renamed), before any frame
+        self._thread = threading.Thread(target=self._run, name="tlog-writer", daemon=True)
+        self._thread.start()
+
+    @property
+    def dropped(self) -> int:
+        """Frames not written: refused by the full queue or lost to a failing disk."""
+        return self.queue_dropped + self.write_dropped
+
+    def counts(self) -> dict[str, int]:
+        return {
+            "frames_written": self.written,
+            "frames_dropped": self.dropped,
+            "queue_dropped": self.queue_dropped,
+            "errors": self.errors,
+            "rotations": self.rotations,
+        }
+
+    # --- the caller's side (any thread; never touches the file) ---------------------
+
+    def write(self, frame: bytes, unix_time_s: float | None = None) -> None:
+        if self._closed:
+            return
+        t = time.time() if unix_time_s is None else unix_time_s
+        try:
+            self._queue.put_nowait(_TLOG_STAMP.pack(int(t * 1e6)) + frame)
+        except queue.Full:
+            self.queue_dropped += 1
+
+    def close(self, timeout_s: float = 5.0) -> None:
+        """Write what is queued, flush, close (waits at most ``timeout_s`` for the disk)."""
+        if self._closed:
+            return
+        self._closed = True
+        # A disk still stalled: the thread is a daemon and ends with the process.
+        with contextlib.suppress(queue.Full):
+            self._queue.put(None, timeout=timeout_s)
+        self._thread.join(timeout_s)
+
+    # --- the writer thread ------------------------------------------------------------
+
+    def _run(self) -> None:
+        while True:
+            try:
+                record = self._queue.get(timeout=self.flush_period_s)
+            except queue.Empty:
+                record = b""  # idle: still flush what is written (SIGKILL loses ≤ 1 s)
+            if record is None:
+                break
+            if record:
+                self._write(record)
+            if self._dirty and time.monotonic() - self._flushed_s >= self.flush_period_s:
+                self._flush()
+        f, self._file = self._file, None
+        if f is not None:
+            try:
+                f.close()
+            except OSError as e:
+                self._failed(e)
 
     def _rotated_name(self) -> Path:
         stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime())
@@ -207,7 +290,7 @@ class TlogWriter:
             if self.path.exists() and self.path.stat().st_size > 0:
                 os.replace(self.path, self._rotated_name())
                 self._prune()
-            self._file = self.path.open("wb")
+            self._file = self._opener(self.path)
             self._size = 0
         except OSError as e:
             self._failed(e)
@@ -234,45 +317,44 @@ class TlogWriter:
         self.errors += 1
         self._retry_s = time.monotonic() + self.flush_period_s
         f, self._file = self._file, None
+        self._dirty = False
         if f is not None:
             with contextlib.suppress(OSError):
                 f.close()
 
-    def write(self, frame: bytes, unix_time_s: float | None = None) -> None:
-        if self._closed:
-            return
+    def _write(self, record: bytes) -> None:
         if self._file is None and time.monotonic() >= self._retry_s:
             self._open()
         f = self._file
         if f is None:
-            self.dropped += 1
+            self.write_dropped += 1
             return
-        t = time.time() if unix_time_s is None else unix_time_s
-        record = _TLOG_STAMP.pack(int(t * 1e6)) + frame
         try:
             f.write(record)
+            self.written += 1
             self._size += len(record)
-            now = time.monotonic()
-            if now - self._flushed_s >= self.flush_period_s:
-                f.flush()
-                self._flushed_s = now
+            self._dirty = True
             if self._size >= self.max_bytes:
                 f.close()
                 self._file = None
+                self._dirty = False
+                self._flushed_s = time.monotonic()
                 self.rotations += 1
                 self._open()
         except OSError as e:
-            self.dropped += 1
+            self.write_dropped += 1
             self._failed(e)
 
-    def close(self) -> None:
-        self._closed = True
-        f, self._file = self._file, None
-        if f is not None:
-            try:
-                f.close()
-            except OSError as e:
-                self._failed(e)
+    def _flush(self) -> None:
+        f = self._file
+        self._flushed_s = time.monotonic()
+        self._dirty = False
+        if f is None:
+            return
+        try:
+            f.flush()
+        except OSError as e:
+            self._failed(e)
 
 
 def read_tlog(path: str | Path) -> Iterator[tuple[float, Message]]:

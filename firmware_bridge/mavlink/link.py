@@ -59,6 +59,10 @@ from seadrone.firmware_bridge.vessel.settings import Table
 
 log = logging.getLogger(__name__)
 
+#: At close, how long the ``.tlog`` writer may take to write what is queued (a stalled disk
+#: must not hold the shutdown past systemd's 5 s stop timeout).
+_TLOG_CLOSE_S = 2.0
+
 Listener = Callable[[Message, float], None]
 
 
@@ -317,6 +321,9 @@ class Link:
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._tlog: TlogWriter | None = None
+        #: Makes the ``.tlog`` writer at :meth:`open` (tests inject a slow disk here).
+        self.make_tlog: Callable[[str], TlogWriter] = TlogWriter
+        self._closed_tlog: TlogWriter | None = None
         self._opened = False
         self._next_open_s = 0.0
         self._next_heartbeat_s = 0.0
@@ -328,7 +335,9 @@ class Link:
             return self
         self._opened = True
         if self.settings.tlog_path:
-            self._tlog = TlogWriter(self.settings.tlog_path)
+            # Its own writer thread: no sender of a frame (the control loop, the override
+            # sender, this I/O thread) ever waits for the disk.
+            self._tlog = self.make_tlog(self.settings.tlog_path)
         self._stop.clear()
         self._next_open_s = self._next_heartbeat_s = 0.0
         if self.io_thread:
@@ -345,8 +354,8 @@ class Link:
         with self._tx_lock:
             self.transport.close()
             if self._tlog is not None:
-                self._tlog.close()
-                self._tlog = None
+                self._tlog.close(_TLOG_CLOSE_S)
+                self._closed_tlog, self._tlog = self._tlog, None
 
     def __enter__(self) -> Link:
         return self.open()
@@ -368,6 +377,12 @@ class Link:
     def stats(self) -> LinkStats:
         with self._lock:
             return replace(self._stats)
+
+    def tlog_counts(self) -> dict[str, int] | None:
+        """The ``.tlog`` writer's counts (frames written, dropped, errors, rotations), or None
+        without a ``.tlog``; kept after :meth:`close` for the run's summary."""
+        tlog = self._tlog or self._closed_tlog
+        return tlog.counts() if tlog is not None else None
 
     def vehicle(self, now_s: float | None = None) -> VehicleStatus:
         """The vehicle's state from its last heartbeat; ``alive`` is False after

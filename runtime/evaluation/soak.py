@@ -206,6 +206,9 @@ def run_soak(duration_s: float, out: Path, lockstep: bool, sample_s: float) -> d
         "rss_last_mib": round(samples[-1][1] / 1024.0, 2) if samples else None,
         "rss_growth_mib_per_h": growth_mib_per_h(samples, WARMUP_S),
         "log_bytes": _log_sizes(out),
+        # What the writer threads dropped rather than make a step wait for the disk.
+        "log_drops": s.get("log"),
+        "tlog_drops": s.get("tlog"),
     }
     (out / "soak.json").write_text(json.dumps(report, indent=2, default=str))
     return report

@@ -14,10 +14,12 @@ import logging.handlers
 import math
 import queue
 import sys
-from collections.abc import Iterator
+import threading
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
+from dataclasses import dataclass
 from datetime import UTC, datetime
-from typing import Any
+from typing import Any, TextIO, TypeAlias
 
 import numpy as np
 
@@ -66,10 +68,14 @@ class JsonLinesFormatter(logging.Formatter):
 
 
 #: The JSON-lines log (issue 13, item 4): appended (a restart keeps the previous run),
-#: flushed per record (Python's FileHandler), rotated at 64 MiB keeping 8 old files
-#: (``run.jsonl.1`` .. ``.8``: at most 576 MiB, ~24 h of DEBUG step records at 10 Hz).
+#: flushed per record (Python's FileHandler, in the writer thread), rotated at 64 MiB keeping
+#: 8 old files (``run.jsonl.1`` .. ``.8``: at most 576 MiB, ~24 h of DEBUG step records at 10 Hz).
 LOG_MAX_BYTES = 64 << 20
 LOG_BACKUPS = 8
+
+
+#: How the JSON-lines file is opened (path -> text stream; tests inject a slow disk here).
+LogOpener: TypeAlias = Callable[[str], TextIO]
 
 
 class SurvivingFileHandler(logging.handlers.RotatingFileHandler):
@@ -77,11 +83,17 @@ class SurvivingFileHandler(logging.handlers.RotatingFileHandler):
     control loop and never flood stderr with tracebacks: the first is one line on stderr,
     every one is counted in ``failures`` and the record is dropped."""
 
-    def __init__(self, path: str) -> None:
+    def __init__(self, path: str, opener: LogOpener | None = None) -> None:
+        self._opener = opener
         super().__init__(
             path, maxBytes=LOG_MAX_BYTES, backupCount=LOG_BACKUPS, encoding="utf-8", delay=True
         )
         self.failures = 0
+
+    def _open(self) -> Any:  # logging's own is a TextIOWrapper; an injected one a TextIO
+        if self._opener is not None:
+            return self._opener(self.baseFilename)
+        return super()._open()
 
     def handleError(self, record: logging.LogRecord) -> None:  # noqa: N802 (logging's name)
         self.failures += 1
@@ -136,42 +148,99 @@ class LineQueueHandler(logging.handlers.QueueHandler):
                     sys.stderr.write("seadrone: log writer behind; records dropped (counted)\n")
 
 
+@dataclass
+class LogWriters:
+    """What :func:`structured_logging` installed: the handler the records go through (in the
+    logging thread), the writing handlers (stderr, the file: in the writer thread)."""
+
+    front: LineQueueHandler
+    handlers: list[logging.Handler]
+    file: SurvivingFileHandler | None
+
+    def counts(self) -> dict[str, int]:
+        """For the run's summary: records dropped by the full queue, failed file writes."""
+        return {
+            "records_dropped": self.front.dropped,
+            "file_failures": self.file.failures if self.file is not None else 0,
+        }
+
+
 @contextmanager
 def structured_logging(
-    path: str | None, file_level: str, stderr_level: str
-) -> Iterator[list[logging.Handler]]:
+    path: str | None,
+    file_level: str,
+    stderr_level: str,
+    opener: LogOpener | None = None,
+    queue_records: int = LOG_QUEUE_RECORDS,
+) -> Iterator[LogWriters]:
     """Install JSON-lines handlers on the root logger for the duration of a run: records are
-    formatted where they are logged and written by one writer thread (:class:`LineQueueHandler`);
-    leaving the context writes what is queued. Yields the writing handlers (stderr, the file)."""
+    formatted where they are logged and written by one writer thread (:class:`LineQueueHandler`,
+    the thread ``log-writer``); leaving the context writes what is queued."""
     root = logging.getLogger()
     handlers: list[logging.Handler] = []
     stderr = logging.StreamHandler(sys.stderr)
     stderr.setLevel(stderr_level.upper())
     handlers.append(stderr)
+    f: SurvivingFileHandler | None = None
     if path:
-        f = SurvivingFileHandler(path)
+        f = SurvivingFileHandler(path, opener)
         f.setLevel(file_level.upper())
         handlers.append(f)
     line_only = logging.Formatter("%(message)s")
     for h in handlers:
         h.setFormatter(line_only)
-    q: queue.Queue[logging.LogRecord] = queue.Queue(LOG_QUEUE_RECORDS)
+    q: queue.Queue[logging.LogRecord] = queue.Queue(queue_records)
     front = LineQueueHandler(q)
     front.setFormatter(JsonLinesFormatter())
     front.setLevel(min(h.level for h in handlers))
-    writer = logging.handlers.QueueListener(q, *handlers, respect_handler_level=True)
+    writer = _Writer(q, handlers)
     writer.start()
     root.addHandler(front)
     old_level = root.level
     root.setLevel(front.level)
     try:
-        yield handlers
+        yield LogWriters(front, handlers, f)
     finally:
         root.removeHandler(front)
-        writer.stop()  # writes what is queued, then the thread ends
-        for h in handlers:
-            h.close()
         root.setLevel(old_level)
+        if writer.stop_within(LOG_CLOSE_S):  # writes what is queued, then the thread ends
+            for h in handlers:
+                h.close()
+
+
+#: At the end of a run, how long the writer may take to write what is queued; a disk still
+#: stalled after that keeps its records (the thread is a daemon: it ends with the process).
+LOG_CLOSE_S = 2.0
+
+
+class _Writer(logging.handlers.QueueListener):
+    """The writer thread (named ``log-writer``: tests check which thread touched the disk),
+    whose stop never waits for a stalled disk longer than it is given."""
+
+    def __init__(self, q: queue.Queue[logging.LogRecord], handlers: list[logging.Handler]) -> None:
+        super().__init__(q, *handlers, respect_handler_level=True)
+        self._records = q
+
+    def start(self) -> None:
+        super().start()
+        thread = getattr(self, "_thread", None)
+        if isinstance(thread, threading.Thread):
+            thread.name = "log-writer"
+
+    def stop_within(self, timeout_s: float) -> bool:
+        """True when the thread ended (everything queued written) within ``timeout_s``."""
+        thread = getattr(self, "_thread", None)
+        if not isinstance(thread, threading.Thread):
+            return True
+        try:
+            self._records.put(getattr(self, "_sentinel", None), timeout=timeout_s)  # type: ignore[arg-type]
+        except queue.Full:
+            return False
+        thread.join(timeout_s)
+        if thread.is_alive():
+            return False
+        self._thread = None
+        return True
 
 
 class Samples:

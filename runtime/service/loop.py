@@ -46,8 +46,11 @@ item in order (a waypoint when the boat is within its acceptance radius or has p
 along the route; other items when the leg after them starts). Events: ``mission``,
 ``mission_item``.
 
-Logging: JSON lines through :mod:`logging` (:class:`JsonLinesFormatter`). One ``step`` record
-per period at DEBUG, events at INFO/WARNING (``start``, ``link``, ``vehicle``,
+Logging: JSON lines through :mod:`logging` (:class:`JsonLinesFormatter`), formatted in the
+thread that logs and written by a writer thread; the ``.tlog`` has its own writer thread. No
+step waits for the disk: a writer that falls behind (a stalled disk) makes its bounded queue
+drop records, counted in the summary's ``log`` and ``tlog``. One ``step`` record per period
+at DEBUG, events at INFO/WARNING (``start``, ``link``, ``vehicle``,
 ``vehicle_setup``, ``sim_arm``, ``engaged``, ``neutral``, ``resumed``, ``solver``,
 ``deadline_miss``, ``goal``, ``shutdown``, ``summary``). The MAVLink ``.tlog`` is the link's
 (``[link] tlog_path``).
@@ -837,7 +840,10 @@ class ControlLoop:
             )
         return out
 
-    def summary(self, exit_reason: str) -> dict[str, Any]:
+    def summary(self, exit_reason: str, log_counts: dict[str, int] | None = None) -> dict[str, Any]:
+        """The run's figures; ``log_counts`` are the step log's (:class:`LogWriters`), when
+        the caller installed it. What the disk did not take is counted here: the writers
+        drop rather than make a step wait."""
         s = self.stats
         ls = self.link.stats()
         return {
@@ -881,6 +887,8 @@ class ControlLoop:
                 "impostor_frames": ls.impostor_frames,
                 "dropped_writes": ls.dropped_writes,
             },
+            "log": log_counts,
+            "tlog": self.link.tlog_counts(),
         }
 
 
@@ -901,7 +909,9 @@ def run_runtime(
     """
 
     request = StopRequest(stop or threading.Event())
-    with structured_logging(config.log.path, config.log.file_level, config.log.stderr_level):
+    with structured_logging(
+        config.log.path, config.log.file_level, config.log.stderr_level
+    ) as logs:
         solver = MpcSolver.load(
             config.vehicle.profile,
             weights=config.controller.weights or None,
@@ -968,7 +978,7 @@ def run_runtime(
             link.close()
             for sig, old in previous.items():
                 signal.signal(sig, old)
-        summary = loop.summary(reason)
+        summary = loop.summary(reason, logs.counts())
         emit(logging.INFO, "summary", "run summary", **summary)
         if summary_path:
             write_json_atomic(summary_path, jsonable(summary))

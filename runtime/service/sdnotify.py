@@ -42,7 +42,8 @@ def notify(
 ) -> bool:
     """Send one sd_notify datagram (``READY=1``, ``WATCHDOG=1``, ``STATUS=...``,
     ``STOPPING=1`` and any extra ``KEY=value``). Returns True when sent, False when there is
-    no ``$NOTIFY_SOCKET`` or the send failed (never raises: supervision must not kill the loop).
+    no ``$NOTIFY_SOCKET`` or the send failed or would block (never raises, never waits:
+    supervision must not stop or delay the loop).
     """
     global _sock
     addr = _address()
@@ -62,7 +63,11 @@ def notify(
         return False
     try:
         if _sock is None:
-            _sock = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM | socket.SOCK_CLOEXEC)
+            # Non-blocking: a datagram systemd has no room for is dropped (BlockingIOError,
+            # False), never waited for; the loop sends this after each step.
+            _sock = socket.socket(
+                socket.AF_UNIX, socket.SOCK_DGRAM | socket.SOCK_CLOEXEC | socket.SOCK_NONBLOCK
+            )
         _sock.sendto("\n".join(lines).encode(), addr)
         return True
     except OSError:

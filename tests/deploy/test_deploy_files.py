@@ -78,6 +78,16 @@ def test_the_unit_says_what_the_issue_asks():
     assert u["Install.WantedBy"] == ["multi-user.target"]
 
 
+def test_the_unit_runs_the_loop_at_the_real_time_priority_the_soak_was_measured_at():
+    """docs/results.md "Soak" measures under ``chrt -r 10``; the unit must ship the same, and
+    nothing in it may refuse it (RestrictRealtime=) or pretend otherwise (Nice= is moot)."""
+    u = _unit()
+    assert u["Service.CPUSchedulingPolicy"] == ["rr"]
+    assert u["Service.CPUSchedulingPriority"] == ["10"]
+    assert "Service.RestrictRealtime" not in u and "Service.Nice" not in u
+    assert "chrt -r 10" in (REPO / "docs" / "results.md").read_text()
+
+
 def test_systemd_analyze_verify(tmp_path):
     """The unit as installed, with stand-ins for the executable and the user's files."""
     if not shutil.which("systemd-analyze"):

@@ -91,3 +91,11 @@ def test_stdlib_only():
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "[]"
+
+
+def test_a_full_notify_socket_drops_the_datagram_instead_of_waiting(notify_socket):
+    """Nobody reads the socket (systemd busy): once its queue is full, notify returns False
+    at once; a blocking send would hold the control step that feeds the watchdog."""
+    sent = [sdnotify.notify(watchdog=True) for _ in range(5000)]
+    assert sent[0] and not sent[-1]
+    assert sent.count(True) < 5000
