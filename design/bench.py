@@ -26,6 +26,7 @@ import os
 import platform
 import time
 from dataclasses import dataclass
+from dataclasses import replace as dc_replace
 from pathlib import Path
 from typing import Any
 
@@ -38,6 +39,7 @@ from seadrone.design.ocp import load_config
 from seadrone.firmware_bridge.vessel.plant import Plant
 from seadrone.firmware_bridge.vessel.settings import write_json_atomic
 from seadrone.runtime.control.controller import Controller
+from seadrone.runtime.control.detour import reroute
 from seadrone.runtime.control.hazards import NO_HAZARDS, HazardMap
 from seadrone.runtime.control.route import within_goal
 from seadrone.runtime.control.solver import MpcSolver
@@ -279,7 +281,6 @@ def slot_scaling(sc: Scenario) -> dict[str, Any]:
     """Median solve time with five obstacle slots in use against one: the scenario's own
     obstacle plus four stationary ones placed 20-30 m beside the route (in the slots, so
     in the problem, but never in the way)."""
-    from dataclasses import replace as dc_replace
 
     extra = tuple(
         ObstacleSpec(x_m=x, y_m=y, radius_m=1.5, speed_m_s=0.0, yaw_rad=0.0, name=f"extra{i}")
@@ -311,17 +312,34 @@ BENCH_HAZARDS = HazardMap(
 
 def hazard_case(sc: Scenario) -> dict[str, Any]:
     """Median and p99 solve time of each backend with the hazard half-planes in use
-    (:data:`BENCH_HAZARDS`) beside the same scenario without hazards (all rows inert). The
-    first step (a cold Ipopt solve on every backend) is left out of both."""
-    out: dict[str, Any] = {"scenario": sc.name, "hazards": "pier across the way + fence"}
+    (:data:`BENCH_HAZARDS`) beside the same route without them (all rows inert): the route
+    rerouted round the pier as a scenario file's would be (``detour.reroute``), so ``with`` /
+    ``without`` is the rows' own cost. ``through``: the original route straight through the
+    pier with the rows (the MPC alone takes the boat round; what a reference pushed into a
+    hazard costs). The first step (a cold Ipopt solve on every backend) is left out."""
+    rerouted = reroute(sc.route, BENCH_HAZARDS, sc.profile.hull_radius_m).route
+    around = dc_replace(sc, waypoints=rerouted.waypoints)
+    cases = (
+        ("without", around, NO_HAZARDS),
+        ("with", around, BENCH_HAZARDS),
+        ("through", sc, BENCH_HAZARDS),
+    )
+    out: dict[str, Any] = {
+        "scenario": sc.name,
+        "hazards": "pier across the way + fence",
+        "detour": [[w.x_m, w.y_m] for w in rerouted.waypoints],
+    }
     for b in BACKENDS:
         row: dict[str, Any] = {}
-        for key, hz in (("without", NO_HAZARDS), ("with", BENCH_HAZARDS)):
-            lt = timed_loop(sc, b, hz)
+        for key, case, hz in cases:
+            lt = timed_loop(case, b, hz)
             st = _stats(lt.solve_ms[1:], lt.iterations[1:])
             st["ipopt_fallbacks"] = lt.ipopt_fallbacks
             row[key] = st
         row["median_ratio"] = round(row["with"]["median_ms"] / row["without"]["median_ms"], 2)
+        row["median_ratio_through"] = round(
+            row["through"]["median_ms"] / row["without"]["median_ms"], 2
+        )
         out[b] = row
     return out
 
@@ -399,13 +417,16 @@ def run_bench(args: argparse.Namespace) -> int:
             f"  {b:<6} {r['median_ms_1_slot']:>8.3f} {r['median_ms_5_slots']:>8.3f}  x{r['ratio']}"
         )
     out["hazard_case"] = hazard_case(sc)
-    print("solve ms without / with the hazard half-planes in use (median, p99):")
+    print("solve ms without / with the hazard half-planes in use (median, p99; rerouted")
+    print("route), and with them on the route straight through the pier:")
     for b in BACKENDS:
         r = out["hazard_case"][b]
-        wo, wi = r["without"], r["with"]
+        wo, wi, th = r["without"], r["with"], r["through"]
         print(
             f"  {b:<6} {wo['median_ms']:>8.3f} {wo['p99_ms']:>8.3f} | {wi['median_ms']:>8.3f} "
-            f"{wi['p99_ms']:>8.3f}  x{r['median_ratio']} (fallbacks {wi['ipopt_fallbacks']})"
+            f"{wi['p99_ms']:>8.3f}  x{r['median_ratio']} (fallbacks {wi['ipopt_fallbacks']}) | "
+            f"through {th['median_ms']:>8.3f} {th['p99_ms']:>8.3f}  x{r['median_ratio_through']}"
+            f" (fallbacks {th['ipopt_fallbacks']})"
         )
     if not args.no_closed_loop:
         files = sorted(THESIS.glob("*.toml")) + sorted(COLREG.glob("*.toml"))

@@ -23,6 +23,7 @@ from seadrone.firmware_bridge.vessel.settings import (
     check_path_text,
     load_toml,
 )
+from seadrone.runtime.control.detour import NoDetour, reroute
 from seadrone.runtime.control.hazard_files import (
     DEFAULT_CLEARANCE_M,
     HazardFeature,
@@ -299,9 +300,16 @@ def load_scenario(path: str | Path) -> Scenario:
     why = start_conflict(hazards, start[0], start[1], features)
     if why is not None:
         raise SettingsError(p, "start", why)
+    # A leg through a hazard is rerouted round it (detour.py); only a waypoint in a hazard's
+    # margin, or no way round inside the fence, is refused.
+    try:
+        route = reroute(route, hazards, profile.hull_radius_m).route
+    except NoDetour as e:
+        raise SettingsError(p, "waypoints" if wps_t else "goal", str(e)) from None
     why = hazard_conflict(route, hazards, profile.hull_radius_m)
-    if why is not None:
+    if why is not None:  # not expected after the reroute: its legs keep more than the margin
         raise SettingsError(p, "waypoints" if wps_t else "goal", why)
+    waypoints = list(route.waypoints)
     return Scenario(
         name=name,
         source=str(p),

@@ -92,6 +92,7 @@ from seadrone.firmware_bridge.vessel.frames import (
 )
 from seadrone.firmware_bridge.vessel.settings import SettingsError, write_json_atomic
 from seadrone.runtime.control.controller import Controller
+from seadrone.runtime.control.detour import NoDetour, reroute
 from seadrone.runtime.control.hazard_files import HazardFeature, hazard_map
 from seadrone.runtime.control.hazards import NO_HAZARDS, HazardMap
 from seadrone.runtime.control.route import (
@@ -573,9 +574,34 @@ class ControlLoop:
         if self.route is not None:
             self._check_route(self.route)
 
+    def _route_round_hazards(self, route: Route) -> Route:
+        """The route as engaged: a leg through a hazard rerouted round it
+        (``detour.reroute``; an item mission's waypoints keep their arc lengths along the
+        new route, for its progress), or refused (neutral, one log) when there is no way."""
+        try:
+            got = reroute(route, self.hazards, self.config.vehicle.profile.hull_radius_m)
+        except NoDetour as e:
+            self._note_route_conflict(str(e))
+            return route
+        if got.legs:
+            emit(
+                logging.INFO,
+                "hazards",
+                f"route rerouted round the hazards: {got.describe()}",
+                route=[[round(w.x_m, 2), round(w.y_m, 2)] for w in got.route.waypoints],
+            )
+            if self.active_mission is not None:
+                self.active_mission.cum_m = got.arc_lengths_m()
+        self._check_route(got.route)
+        return got.route
+
     def _check_route(self, route: Route) -> None:
-        """A route through a hazard (or out of the fence) is not driven: neutral, one log."""
+        """A route through a hazard (or out of the fence) is not driven: neutral, one log.
+        Under way (a fence that changed) it is not rerouted: the boat is somewhere along it."""
         why = hazard_conflict(route, self.hazards, self.config.vehicle.profile.hull_radius_m)
+        self._note_route_conflict(why)
+
+    def _note_route_conflict(self, why: str | None) -> None:
         if why != self._route_conflict:
             if why is not None:
                 emit(logging.WARNING, "hazards", f"route refused: {why}", ok=False)
@@ -708,7 +734,7 @@ class ControlLoop:
                 self.route = self._start_item_mission(start, now_s)
             else:
                 self.route = self.config.mission_route(start, origin)
-            self._check_route(self.route)
+            self.route = self._route_round_hazards(self.route)
             self.solver.reset()
             self.controller = Controller.for_route(
                 self.route,

@@ -2,7 +2,8 @@
 ControlLoop) downloads the fence a ground station (a second real ``Link``, system 250)
 uploaded to the stub; with ``[world] fence_required = true`` only neutral goes out until there
 is one (NeutralReason.NO_FENCE), then control engages with the fence in the hazard map; a
-fence whose exclusion zone lies on the route stops the route (ROUTE_THROUGH_HAZARD); a breach
+fence whose exclusion zone lies on the route: the route goes round it; on the goal: the route
+is refused (ROUTE_THROUGH_HAZARD); a breach
 the runtime was not told about takes the stub out of MANUAL as Rover would. Simulated time."""
 
 from __future__ import annotations
@@ -69,6 +70,7 @@ INCLUSION = FencePolygon(
 )
 FENCE_CLEAR = Fence(polygons=(INCLUSION,), circles=(FenceCircle(*_geo(20, 15), 4.0, False),))
 FENCE_ON_ROUTE = Fence(polygons=(INCLUSION,), circles=(FenceCircle(*_geo(0, 15), 4.0, False),))
+FENCE_ON_GOAL = Fence(polygons=(INCLUSION,), circles=(FenceCircle(*_geo(0, 30), 4.0, False),))
 
 
 class FenceRig:
@@ -137,9 +139,22 @@ def test_a_required_fence_keeps_thrust_neutral_until_the_vehicle_has_one(fence_r
     assert [e for e in f.events("fence") if e.get("version") == 2]  # the change was seen
 
 
-def test_a_fence_that_puts_an_exclusion_zone_on_the_route_stops_it(fence_rig):
+def test_a_fence_that_puts_an_exclusion_zone_on_the_route_is_rerouted_round(fence_rig):
     f = fence_rig
     f.upload(FENCE_ON_ROUTE)
+    assert f.rig.run_until(lambda: f.rig.loop.stats.engaged_steps > 50, 30.0)
+    assert "route_through_hazard" not in f.neutral_reasons()
+    rerouted = [e for e in f.events("hazards") if "rerouted" in e["msg"]]
+    assert len(rerouted) == 1, f.events("hazards")
+    route = f.rig.loop.route
+    assert route is not None and len(route.waypoints) > 1  # a way round, then the goal
+    assert (route.waypoints[-1].x_m, route.waypoints[-1].y_m) == (0.0, 30.0)
+    assert all(abs(w.x_m) > 4.0 for w in route.waypoints[:-1])  # beside the zone, not in it
+
+
+def test_a_fence_that_puts_an_exclusion_zone_on_the_goal_stops_the_route(fence_rig):
+    f = fence_rig
+    f.upload(FENCE_ON_GOAL)
     f.rig.run_for(8.0)
     assert "route_through_hazard" in f.neutral_reasons()
     assert f.rig.loop.stats.engaged_steps == 0

@@ -294,10 +294,18 @@ def test_scenario_hazards_in_enu_and_from_a_map_file_make_one_map(tmp_path):
             "outside the inclusion fence",
         ),
         (
-            "leg_through_pier",
-            '[[hazards]]\nname = "pier B"\npolygon = [[18, -3], [22, -3], [22, 3], [18, 3]]\n',
+            "goal_at_a_pier",
+            '[[hazards]]\nname = "pier B"\npolygon = [[38, -3], [42, -3], [42, 3], [38, 3]]\n',
             "goal",
-            "leg 1 (start -> waypoint 1) passes 0.0 m from",
+            "waypoint 1 (40, 0) is 0.0 m from",
+        ),
+        (
+            "no_way_round_inside_the_fence",
+            '[[hazards]]\nname = "boom"\npolygon = [[18, -40], [22, -40], [22, 40], [18, 40]]\n'
+            '[[hazards]]\nname = "fence"\nkind = "keep_in"\n'
+            "polygon = [[-10, -30], [50, -30], [50, 30], [-10, 30]]\n",
+            "goal",
+            "leg 1 (start -> waypoint 1) crosses",
         ),
         (
             "self_intersecting",
