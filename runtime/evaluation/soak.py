@@ -8,7 +8,9 @@ leaves behind: deadline misses, the runtime's RSS growth, the size of its logs.
 
 Real time (the default) is ``seadrone hil``'s rig: ``seadrone run`` in a child process on a
 pty against the stub here; the child's RSS is sampled from ``/proc`` every ``--sample``
-seconds. ``--lockstep`` runs runtime and stub in this process on simulated time (RSS is then
+seconds (and beside it, in ``context.jsonl``, its anonymous and file-backed RSS, its major
+page faults, the load average and the machine's IO and CPU pressure). ``--lockstep`` runs
+runtime and stub in this process on simulated time (RSS is then
 the sum of both; deadline figures are simulated time and say nothing about the CPU). The
 samples go to ``rss.jsonl`` as they are taken (``hil``'s result computation after the run,
 a traffic-free twin simulation, takes minutes for an hour's run). The
@@ -22,6 +24,7 @@ Not a test: it takes the hour it measures.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import os
@@ -96,6 +99,49 @@ def _rss_kib(pid: int) -> int | None:
     return None
 
 
+def _status_kib(pid: int, keys: tuple[str, ...]) -> dict[str, int]:
+    out: dict[str, int] = {}
+    try:
+        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+            key, _, rest = line.partition(":")
+            if key in keys:
+                out[key] = int(rest.split()[0])
+    except (OSError, ValueError, IndexError):
+        pass
+    return out
+
+
+def _pressure_total_us(kind: str) -> dict[str, int]:
+    """``/proc/pressure/<kind>``'s cumulative stall times (some, full), µs."""
+    out: dict[str, int] = {}
+    try:
+        for line in Path(f"/proc/pressure/{kind}").read_text().splitlines():
+            name, *fields = line.split()
+            for f in fields:
+                if f.startswith("total="):
+                    out[name] = int(f[len("total=") :])
+    except (OSError, ValueError):
+        pass
+    return out
+
+
+def context_sample(pid: int) -> dict[str, Any]:
+    """What else was going on at a sample: the runtime's anonymous vs file-backed RSS and its
+    major page faults (a fault that reads the disk stalls the thread that takes it), the load
+    average and the machine's IO and CPU pressure (other jobs' writing and computing)."""
+    out: dict[str, Any] = {
+        k.lower(): v for k, v in _status_kib(pid, ("RssAnon", "RssFile", "RssShmem")).items()
+    }
+    with contextlib.suppress(OSError, ValueError, IndexError):
+        stat = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+        out["majflt"] = int(stat[9])  # field 12 of stat(5), counted after the ")"
+    with contextlib.suppress(OSError, ValueError, IndexError):
+        out["load1"] = float(Path("/proc/loadavg").read_text().split()[0])
+    out["io_us"] = _pressure_total_us("io")
+    out["cpu_us"] = _pressure_total_us("cpu")
+    return out
+
+
 def _runtime_child() -> int | None:
     """The `seadrone run` child of this process, if there is one."""
     me = os.getpid()
@@ -114,7 +160,8 @@ def _runtime_child() -> int | None:
 
 class RssSampler:
     """Every ``period_s``: (seconds since start, RSS KiB) of the runtime child (real time) or
-    of this process (lockstep)."""
+    of this process (lockstep), to ``path`` as they are taken, and :func:`context_sample`
+    beside it (``context.jsonl``: to explain a miss or a step in RSS afterwards)."""
 
     def __init__(self, period_s: float, own: bool, path: Path | None = None) -> None:
         self.period_s = period_s
@@ -143,6 +190,10 @@ class RssSampler:
                 if self.path is not None:  # on disk at once: the run's end may be long after
                     with self.path.open("a") as f:
                         f.write(json.dumps(sample) + "\n")
+                    ctx = {"t_s": round(sample[0], 3), "unix_s": round(time.time(), 3)}
+                    ctx.update(context_sample(pid))  # type: ignore[arg-type]
+                    with self.path.with_name("context.jsonl").open("a") as f:
+                        f.write(json.dumps(ctx) + "\n")
 
 
 def growth_mib_per_h(samples: list[tuple[float, int]], warmup_s: float) -> float | None:
@@ -174,6 +225,7 @@ def run_soak(duration_s: float, out: Path, lockstep: bool, sample_s: float) -> d
         path.write_text(soak_scenario_toml(duration_s))
         sc = load_scenario(path)
     (out / "rss.jsonl").unlink(missing_ok=True)
+    (out / "context.jsonl").unlink(missing_ok=True)
     sampler = RssSampler(sample_s, own=lockstep, path=out / "rss.jsonl").start()
     t0 = time.monotonic()
     options = HilOptions(seed=1, log_dir=str(out), startup_timeout_s=300.0)
