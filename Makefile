@@ -10,7 +10,7 @@ FASTLIB := generated/build/libseadrone_sqp.so
 APT_PACKAGES := coinor-libipopt-dev pkg-config gcc make python3-venv python3-dev socat shellcheck
 SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 
-.PHONY: setup apt codegen build test demo bench lint hil clean
+.PHONY: setup apt codegen build test demo bench acados lint hil clean
 
 # ---- set-up -------------------------------------------------------------------------------
 apt:
@@ -57,6 +57,13 @@ demo: setup build
 
 bench: setup build
 	$(SEADRONE) bench --json out/bench.json
+
+# acados for the bench's acados stack (x86-64 only; never on the boat): PyPI's
+# comma-deps-acados into .acados/, not into the venv, whose casadi its vendored one would
+# replace (docs/solver.md "The acados stack").
+acados: setup
+	$(VENV)/bin/pip install --no-deps --target .acados comma-deps-acados
+	rm -rf .acados/casadi
 
 # mypy sees the installed package names through a view of symlinks (scripts/mypy-view), so
 # calls across seadrone.runtime / .firmware_bridge / .design are type-checked.

@@ -19,7 +19,6 @@ benchmark, not a test.
 from __future__ import annotations
 
 import argparse
-import importlib.util
 import json
 import math
 import os
@@ -34,6 +33,7 @@ import casadi as ca
 import numpy as np
 from shapely.geometry import box
 
+from seadrone.design.bench_acados import AcadosRti, acados_solver_for, acados_status
 from seadrone.design.codegen import build_solver
 from seadrone.design.ocp import load_config
 from seadrone.firmware_bridge.vessel.plant import Plant
@@ -114,10 +114,17 @@ def _record_ipopt_calls(solver: MpcSolver, into: list[IpoptCall]) -> None:
     solver._call = recording  # type: ignore[method-assign]
 
 
-def timed_loop(sc: Scenario, backend: str, hazards: HazardMap = NO_HAZARDS) -> LoopTimes:
-    """One closed loop on ``backend``, recording each step's time and exact problem."""
+def timed_loop(
+    sc: Scenario,
+    backend: str,
+    hazards: HazardMap = NO_HAZARDS,
+    solver: MpcSolver | None = None,
+) -> LoopTimes:
+    """One closed loop on ``backend`` (or on ``solver``, loaded for this scenario), recording
+    each step's time and exact problem."""
     cfg = controller_config(sc)
-    solver = MpcSolver.load(sc.profile, weights=cfg.weights or None, backend=backend)
+    if solver is None:
+        solver = MpcSolver.load(sc.profile, weights=cfg.weights or None, backend=backend)
     ctrl = Controller.for_route(sc.route, sc.profile, solver, cfg, hazards)
     plant = Plant(sc.profile, np.array(sc.start_state), np.array(sc.current_enu_m_s))
     out = LoopTimes([], [], [], 0, [], [])
@@ -134,7 +141,7 @@ def timed_loop(sc: Scenario, backend: str, hazards: HazardMap = NO_HAZARDS) -> L
         out.solve_ms.append(plan.solve_ms)
         out.iterations.append(plan.iterations)
         out.ipopt_fallbacks += int(plan.fallback_to_ipopt)
-        out.prepare_ms.append(solver.last_prepare_ms if backend == "rti" else 0.0)
+        out.prepare_ms.append(solver.last_prepare_ms if backend in ("rti", "acados") else 0.0)
         out.problems.append((solver._p.copy(), solver._ubw.copy(), solver._lbg.copy()))
         state = plant.step(plan.thrust_n, period)
         if within_goal(sc, state) and ctrl.at_rest(state):
@@ -201,23 +208,18 @@ def interpreted_warm_times(
     return ms, its
 
 
-def acados_available() -> str | None:
-    """None when acados' Python interface can be imported, else why not (one line)."""
-    if importlib.util.find_spec("acados_template") is None:
-        return (
-            "acados: not installed (no acados_template); stack skipped "
-            "(x86-64: pip install comma-deps-acados)"
-        )
-    return None
-
-
-def closed_loop_comparison(files: list[Path]) -> list[dict[str, Any]]:
-    """Every scenario on every backend: final-state difference to Ipopt and outcomes."""
+def closed_loop_comparison(files: list[Path], with_acados: bool = False) -> list[dict[str, Any]]:
+    """Every scenario on every backend (and acados' RTI when ``with_acados``): final-state
+    difference to Ipopt and outcomes."""
     rows = []
     traffic_free = traffic_free_times()  # the suite's scenarios share routes: one twin each
+    built: dict[str, AcadosRti] = {}
     for f in files:
         sc = load_scenario(f)
         results = {b: simulate(sc, backend=b, traffic_free=traffic_free).result for b in BACKENDS}
+        if with_acados:
+            solver = acados_solver_for(sc.profile, controller_config(sc).weights, built)
+            results["acados"] = simulate(sc, solver=solver, traffic_free=traffic_free).result
         ref = results["ipopt"]
         row: dict[str, Any] = {"scenario": sc.name, "file": str(f)}
         for b, r in results.items():
@@ -349,6 +351,17 @@ def run_bench(args: argparse.Namespace) -> int:
     if args.vessel:
         sc = with_vessel(sc, args.vessel)
     loops = {b: timed_loop(sc, b) for b in BACKENDS}
+    # acados right after our rti, in the same process and run (the same load).
+    why_not = acados_status()
+    acados_stack: dict[str, Any] = {}
+    if why_not is None:
+        acados = acados_solver_for(sc.profile, controller_config(sc).weights, {})
+        lt = timed_loop(sc, "acados", solver=acados)
+        acados_stack = _stats(lt.solve_ms, lt.iterations)
+        acados_stack["ipopt_fallbacks"] = lt.ipopt_fallbacks
+        acados_stack["prepare_ms"] = _stats(lt.prepare_ms, [])
+        acados_stack["feedback_c_ms"] = _stats(acados.feedback_c_ms, [])
+        acados_stack["prepare_c_ms"] = _stats(acados.prepare_c_ms, [])
     ipopt_solver = MpcSolver.load(sc.profile)
     seed_ms, seed_it = seed_style_times(loops["ipopt"].problems, ipopt_solver)
     stacks = {"seed_style": _stats(seed_ms, seed_it)}
@@ -362,6 +375,8 @@ def run_bench(args: argparse.Namespace) -> int:
         if b == "rti":
             st["prepare_ms"] = _stats(lt.prepare_ms, [])
         stacks[names[b]] = st
+    if acados_stack:
+        stacks["acados_rti"] = acados_stack
     out: dict[str, Any] = {
         "scenario": sc.name,
         "horizon": ipopt_solver.steps,
@@ -401,14 +416,19 @@ def run_bench(args: argparse.Namespace) -> int:
         f" over seed_style; code generation itself (generated over interpreted_warm): "
         f"{out['codegen_speedup_median']}x"
     )
-    why_not = acados_available()
     if why_not is not None:
         print(why_not)
         out["acados"] = {"skipped": why_not}
     else:
-        note = "acados: importable, but no acados stack of this OCP is written yet; skipped"
-        print(note)
-        out["acados"] = {"skipped": note}
+        out["acados"] = acados_stack
+        print(
+            f"acados SQP-RTI (HPIPM) feedback median {acados_stack['median_ms']:.3f} ms "
+            f"(its C solver alone {acados_stack['feedback_c_ms']['median_ms']:.3f} ms), "
+            f"rti {stacks['rti']['median_ms']:.3f} ms; preparation median "
+            f"{acados_stack['prepare_ms']['median_ms']:.3f} ms "
+            f"(C {acados_stack['prepare_c_ms']['median_ms']:.3f}), rti "
+            f"{stacks['rti']['prepare_ms']['median_ms']:.3f} ms"
+        )
     out["slot_scaling"] = slot_scaling(sc)
     print("median solve ms with 1 and 5 obstacle slots in use:")
     for b in BACKENDS:
@@ -430,11 +450,13 @@ def run_bench(args: argparse.Namespace) -> int:
         )
     if not args.no_closed_loop:
         files = sorted(THESIS.glob("*.toml")) + sorted(COLREG.glob("*.toml"))
-        out["closed_loop"] = closed_loop_comparison(files)
+        out["closed_loop"] = closed_loop_comparison(files, with_acados=why_not is None)
         head = f"{'closed loop':<38} {'backend':<6} {'reached':<7} {'coll':>4}"
         print(f"{head} {'sep_m':>7} {'dpos_m':>8}")
         for row in out["closed_loop"]:
-            for b in BACKENDS:
+            for b in (*BACKENDS, "acados"):
+                if b not in row:
+                    continue
                 r = row[b]
                 sep = "-" if r["min_separation_m"] is None else f"{r['min_separation_m']:.2f}"
                 print(

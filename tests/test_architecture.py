@@ -45,6 +45,8 @@ BENCH_EXTRA = {f"{RT}.control", f"{RT}.evaluation"}
 #: flight logs it flies (firmware_bridge.mavlink.flight_log).
 RUNTIME_DRIVERS = {
     BENCH: BENCH_EXTRA,
+    # the bench's acados stack drives the runtime's controller with acados in its place
+    "seadrone.design.bench_acados": {f"{RT}.control"},
     "seadrone.design.identify_proof": BENCH_EXTRA | {f"{FB}.mavlink"},
 }
 #: Third-party packages each part may use (stdlib always). The Pi's parts stay light.
