@@ -37,6 +37,7 @@ from seadrone.firmware_bridge.mavlink.telemetry import (
     StaleTelemetry,
     Telemetry,
 )
+from seadrone.firmware_bridge.mavlink.transport import MemoryTransport
 from seadrone.firmware_bridge.sitl.stub import SitlStub
 from seadrone.firmware_bridge.vessel.frames import ground_velocity_from_body
 from seadrone.runtime.control.controller import Controller
@@ -62,31 +63,6 @@ class _Outbox:
 
     def send(self, msg: Message) -> bool:
         self.data += self.codec.encode(msg)
-        return True
-
-
-class _MemoryTransport:
-    """The stub's side of an in-memory line: ``inbox`` is what the runtime sent."""
-
-    description = "memory"
-    is_open = True
-
-    def __init__(self) -> None:
-        self.inbox = bytearray()
-        self.sent = bytearray()
-
-    def open(self) -> None:
-        pass
-
-    def close(self) -> None:
-        pass
-
-    def read(self, timeout_s: float) -> bytes:
-        data, self.inbox = bytes(self.inbox), bytearray()
-        return data
-
-    def write(self, data: bytes) -> bool:
-        self.sent += data
         return True
 
 
@@ -170,7 +146,7 @@ def _vehicle_setup(codec: Codec, system_id: int) -> bytes:
 def record(scenario: Scenario, seconds: float, backend: str) -> dict[str, object]:
     solver = MpcSolver.load(scenario.profile, backend=backend)
     onboard = OnboardTick(scenario, solver)
-    line = _MemoryTransport()
+    line = MemoryTransport()
     stub = SitlStub(world_from_scenario(scenario, seed=1), line, recommended_stub_settings())
     physics_per_tick = round(CONTROL_PERIOD_S / stub.settings.physics_step_s)
     line.inbox += onboard.codec.encode(companion_heartbeat())
@@ -179,7 +155,7 @@ def record(scenario: Scenario, seconds: float, backend: str) -> dict[str, object
     for k in range(round(seconds / CONTROL_PERIOD_S)):
         for _ in range(physics_per_tick):
             stub.tick()
-        received, line.sent = bytes(line.sent), bytearray()
+        received = line.take_sent()
         ticks.append(received.hex())
         now_s = (k + 1) * CONTROL_PERIOD_S
         line.inbox += onboard(received, now_s)

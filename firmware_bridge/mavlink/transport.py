@@ -364,6 +364,37 @@ class FdTransport:
         return self._fd
 
 
+class MemoryTransport:
+    """Both ends in one process, with no clock: ``inbox`` is what the other side put in for us
+    to read, ``sent`` what we wrote (taken with :meth:`take_sent`). For the stub driven by hand
+    in tests and for the instruction-count probe (deploy/tick_probe.py)."""
+
+    description = "memory"
+
+    def __init__(self) -> None:
+        self.inbox = bytearray()
+        self.sent = bytearray()
+        self.is_open = True
+
+    def open(self) -> None:
+        self.is_open = True
+
+    def close(self) -> None:
+        self.is_open = False
+
+    def read(self, timeout_s: float) -> bytes:
+        data, self.inbox = bytes(self.inbox), bytearray()
+        return data
+
+    def write(self, data: bytes) -> bool:
+        self.sent += data
+        return True
+
+    def take_sent(self) -> bytes:
+        data, self.sent = bytes(self.sent), bytearray()
+        return data
+
+
 def make_transport(endpoint: str | Endpoint, baud: int = 57600) -> SerialTransport | UdpTransport:
     """A transport for an endpoint string (see the module docstring)."""
     ep = Endpoint.parse(endpoint) if isinstance(endpoint, str) else endpoint

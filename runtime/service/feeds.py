@@ -5,15 +5,18 @@ from __future__ import annotations
 
 import logging
 import math
-import threading
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
 
-from seadrone.firmware_bridge.mavlink.codec import Message
-from seadrone.firmware_bridge.mavlink.link import Link, LinkError
-from seadrone.firmware_bridge.mavlink.mission import MissionClient, MissionItem, MissionSettings
+from seadrone.firmware_bridge.mavlink.link import Link
+from seadrone.firmware_bridge.mavlink.mission import (
+    MISSION_TYPE_MISSION,
+    MissionClient,
+    MissionItem,
+    MissionSettings,
+)
 from seadrone.firmware_bridge.mavlink.perception import PerceptionInput, PoseSource
 from seadrone.firmware_bridge.mavlink.telemetry import StaleTelemetry, Telemetry, VesselState
 from seadrone.firmware_bridge.vessel.profile import VesselProfile
@@ -22,90 +25,38 @@ from seadrone.runtime.control.estimator import CurrentEstimator, EstimatorConfig
 from seadrone.runtime.control.fusion import DetectionFusion, PointDetection
 from seadrone.runtime.control.tracks import EnuObservation, Tracker, TrackerConfig
 from seadrone.runtime.service.config import CurrentConfig, RuntimeConfig
+from seadrone.runtime.service.list_feed import ListFeed
 from seadrone.runtime.service.log import emit
 
 # --- missions from the vehicle ----------------------------------------------------------------
 
 
-class MissionFeed:
-    """Keeps the vehicle's mission: downloads in its own thread (never in the loop).
+class MissionFeed(ListFeed[tuple[MissionItem, ...]]):
+    """Keeps the vehicle's mission (runtime/service/list_feed.py).
 
-    ``snapshot()`` -> ``(version, items)``: version 0 until the first download, then +1 for
-    every download whose items differ from the previous one.
+    ``snapshot()`` -> ``(version, items)``: version 0 and no items until the first download,
+    then +1 for every download whose items differ from the previous one.
     """
+
+    event = "mission"
+    noun = "mission"
+    mission_type = MISSION_TYPE_MISSION
 
     def __init__(self, link: Link, config: RuntimeConfig) -> None:
         m = config.mission
-        self.link = link
-        self.poll_period_s = m.poll_period_s
+        super().__init__(link, m.poll_period_s)
         self.client = MissionClient(link, MissionSettings(m.item_timeout_s, m.retries))
-        self._lock = threading.Lock()
-        self._items: tuple[MissionItem, ...] = ()
-        self._version = 0
-        self._stop = threading.Event()
-        self._poke = threading.Event()
-        self._thread: threading.Thread | None = None
-        self._remove_listener: Callable[[], None] | None = None
-        self.downloads = 0
-        self.failures = 0
 
     def snapshot(self) -> tuple[int, tuple[MissionItem, ...]]:
-        with self._lock:
-            return self._version, self._items
+        version, items = self._snapshot()
+        return version, items or ()
 
-    def start(self) -> MissionFeed:
-        self._remove_listener = self.link.add_listener(self._on_message)
-        self._thread = self.link.clock.start_thread(self._run, "mission-feed")
-        return self
+    def _download(self) -> tuple[tuple[MissionItem, ...], tuple[MissionItem, ...]]:
+        items = tuple(self.client.download())
+        return items, items
 
-    def stop(self) -> None:
-        self._stop.set()
-        self._poke.set()
-        if self._remove_listener is not None:
-            self._remove_listener()
-        if self._thread is not None:
-            self.link.clock.join(self._thread, 5.0)
-            self._thread = None
-
-    def _on_message(self, msg: Message, _received_s: float) -> None:
-        # A ground station's upload ends with the vehicle's MISSION_ACK to it: look now.
-        if (
-            msg.get_type() == "MISSION_ACK"
-            and msg.target_system != self.link.settings.source_system
-        ):
-            self._poke.set()
-
-    def _run(self) -> None:
-        clock = self.link.clock  # every wait on the link's clock (simulated in lockstep)
-        while not self._stop.is_set():
-            if not self.link.vehicle().alive:
-                clock.wait(self._stop, 0.2)
-                continue
-            self._poke.clear()
-            try:
-                items = tuple(self.client.download())
-            except (LinkError, OSError) as e:
-                self.failures += 1
-                emit(logging.WARNING, "mission", f"mission download failed: {e}", ok=False)
-                clock.wait(self._stop, 1.0)
-                continue
-            self.downloads += 1
-            with self._lock:
-                changed = self._version == 0 or items != self._items
-                if changed:
-                    self._items = items
-                    self._version += 1
-                version = self._version
-            if changed:
-                emit(
-                    logging.INFO,
-                    "mission",
-                    f"vehicle mission v{version}: {len(items)} items",
-                    ok=True,
-                    version=version,
-                    items=len(items),
-                )
-            clock.wait(self._poke, self.poll_period_s)
+    def _describe(self, version: int, value: tuple[MissionItem, ...]) -> str:
+        return f"vehicle mission v{version}: {len(value)} items"
 
 
 # --- obstacles -------------------------------------------------------------------------

@@ -7,32 +7,10 @@ from typing import Any
 
 from seadrone.firmware_bridge.mavlink.ardupilot import RoverMode
 from seadrone.firmware_bridge.mavlink.codec import Codec, Message, mavlink2
+from seadrone.firmware_bridge.mavlink.transport import MemoryTransport
 from seadrone.firmware_bridge.sitl.stub import SitlStub, StubSettings, StubWorld
 
 IGNORE = 65535
-
-
-class MemoryTransport:
-    description = "memory"
-
-    def __init__(self) -> None:
-        self.inbox = bytearray()
-        self.sent: list[bytes] = []
-        self.is_open = True
-
-    def open(self) -> None:
-        self.is_open = True
-
-    def close(self) -> None:
-        self.is_open = False
-
-    def read(self, timeout_s: float) -> bytes:
-        data, self.inbox = bytes(self.inbox), bytearray()
-        return data
-
-    def write(self, data: bytes) -> bool:
-        self.sent.append(data)
-        return True
 
 
 class Companion:
@@ -70,10 +48,7 @@ class Companion:
         self.command(mavlink2.MAV_CMD_DO_SET_MODE, mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, mode)
 
     def received(self, msg_type: str | None = None) -> list[Any]:
-        out = []
-        for frame in self.transport.sent:
-            out.extend(self.rx.decode(frame))
-        self.transport.sent.clear()
+        out = self.rx.decode(self.transport.take_sent())
         return [m for m in out if msg_type is None or m.get_type() == msg_type]
 
     def tick_for(self, seconds: float) -> None:

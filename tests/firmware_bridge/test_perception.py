@@ -17,6 +17,7 @@ from seadrone.firmware_bridge.mavlink.perception import (
     PerceptionInput,
     PerceptionSettings,
 )
+from seadrone.firmware_bridge.mavlink.transport import MemoryTransport
 from seadrone.firmware_bridge.sitl.perception import PerceptionModel, PerceptionSensor, SeenObject
 from seadrone.firmware_bridge.sitl.stub import SitlStub, StubObstacle, StubWorld
 
@@ -122,40 +123,15 @@ def test_nothing_is_placed_without_the_own_ships_pose():
 # --- the stub's perception computer and the link ---------------------------------------------
 
 
-class _Capture:
-    """A transport that keeps what is written and reads what is put in ``inbox``."""
-
-    description = "capture"
-    is_open = True
-
-    def __init__(self) -> None:
-        self.data = bytearray()
-        self.inbox = bytearray()
-
-    def open(self) -> None:
-        pass
-
-    def close(self) -> None:
-        pass
-
-    def read(self, timeout_s: float) -> bytes:
-        data, self.inbox = bytes(self.inbox), bytearray()
-        return data
-
-    def write(self, data: bytes) -> bool:
-        self.data += data
-        return True
-
-
 def _stub_frames(model: PerceptionModel, obstacles, seconds: float):
-    wire = _Capture()
+    wire = MemoryTransport()
     world = StubWorld(
         start_state=(0.0, 0.0, math.pi / 2.0, 0.0, 0.0, 0.0), obstacles=obstacles, perception=model
     )
     stub = SitlStub(world, wire)
     for _ in range(int(round(seconds / stub.settings.physics_step_s))):
         stub.tick()
-    return stub, Codec(255, 190).decode(bytes(wire.data))
+    return stub, Codec(255, 190).decode(wire.take_sent())
 
 
 def test_the_stub_sends_what_its_sensor_sees_from_the_perception_component_and_no_ais_for_it():
@@ -208,7 +184,7 @@ def test_the_sensor_models_misses_noise_and_false_alarm_rate():
 
 
 def test_the_link_gives_the_perception_components_frames_only_to_its_listener():
-    wire = _Capture()
+    wire = MemoryTransport()
     link = Link(LinkSettings("lockstep"), wire, LockstepClock(0.02), io_thread=False)
     seen, perceived = [], []
     link.add_listener(lambda m, _t: seen.append(m.get_type()))

@@ -10,9 +10,10 @@ import struct
 
 from seadrone.firmware_bridge.mavlink.ardupilot import RECOMMENDED_ARDUPILOT_PARAMS
 from seadrone.firmware_bridge.mavlink.codec import Codec, MAVLink, mavlink2
+from seadrone.firmware_bridge.mavlink.transport import MemoryTransport
 from seadrone.firmware_bridge.sitl.stub import SitlStub, StubSettings, StubWorld
 
-from .rover_harness import MemoryTransport, armed_manual
+from .rover_harness import armed_manual
 
 KEY = bytes(range(32))
 

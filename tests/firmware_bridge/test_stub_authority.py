@@ -9,9 +9,10 @@ from __future__ import annotations
 
 from seadrone.firmware_bridge.mavlink.ardupilot import RoverMode
 from seadrone.firmware_bridge.mavlink.codec import Codec, mavlink2
+from seadrone.firmware_bridge.mavlink.transport import MemoryTransport
 from seadrone.firmware_bridge.sitl.stub import SitlStub, StubSettings, StubWorld
 
-from .rover_harness import Companion, MemoryTransport, armed_manual
+from .rover_harness import Companion, armed_manual
 
 KEY = bytes(range(1, 33))
 INTRUDER = 77

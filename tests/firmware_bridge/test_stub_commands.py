@@ -10,9 +10,10 @@ import pytest
 
 from seadrone.firmware_bridge.mavlink.ardupilot import RoverMode
 from seadrone.firmware_bridge.mavlink.codec import mavlink2 as m
+from seadrone.firmware_bridge.mavlink.transport import MemoryTransport
 from seadrone.firmware_bridge.sitl.stub import SitlStub, StubSettings, StubWorld
 
-from .rover_harness import Companion, MemoryTransport, make
+from .rover_harness import Companion, make
 
 ORIGIN = StubWorld().origin
 

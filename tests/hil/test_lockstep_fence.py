@@ -25,6 +25,7 @@ from seadrone.firmware_bridge.mavlink.fence import (
     fence_items,
 )
 from seadrone.firmware_bridge.mavlink.link import Link, LinkSettings
+from seadrone.firmware_bridge.mavlink.transport import MemoryTransport
 from seadrone.firmware_bridge.sitl.params import RECOMMENDED_BOAT_PARAMS
 from seadrone.firmware_bridge.sitl.stub import SitlStub, StubSettings
 from seadrone.firmware_bridge.vessel.frames import enu_to_geodetic
@@ -41,7 +42,6 @@ from seadrone.runtime.evaluation.lockstep import (
 )
 from seadrone.runtime.evaluation.scenario import load_scenario
 from seadrone.runtime.service.config import parse_runtime_config
-from tests.firmware_bridge.rover_harness import MemoryTransport
 
 pytestmark = pytest.mark.hil
 
