@@ -8,6 +8,8 @@ import shutil
 import subprocess
 import sys
 import threading
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 import pytest
@@ -20,63 +22,92 @@ from seadrone.firmware_bridge.sitl.stub import StubSettings
 from .conftest import LOOPBACK, WAIT_S, wait_until
 
 MAVPROXY = Path(sys.executable).with_name("mavproxy.py")
+#: MAVProxy imports its modules before it looks at the link: seconds on a loaded machine
+#: (readiness, not a speed claim).
+START_S = 90.0
 
 
-@pytest.mark.skipif(
+NEEDS_MAVPROXY = pytest.mark.skipif(
     not MAVPROXY.exists() and shutil.which("mavproxy.py") is None,
     reason="MAVProxy is not installed (pip install -e .[dev])",
 )
+
+
+class MavproxySession:
+    """MAVProxy as a ground station on ``udpout`` to a stub; commands go in on stdin once it
+    has seen the vehicle (its --cmd runs before the first heartbeat, when it cannot yet map
+    "MANUAL" to a Rover mode number)."""
+
+    def __init__(self, proc: subprocess.Popen[str]) -> None:
+        self.proc = proc
+        self.output: list[str] = []
+        self.online = threading.Event()
+        self.reader = threading.Thread(target=self._read, daemon=True)
+        self.reader.start()
+
+    def _read(self) -> None:
+        assert self.proc.stdout is not None
+        for line in self.proc.stdout:
+            self.output.append(line)
+            if "online system 1" in line or "Detected vehicle 1" in line:
+                self.online.set()
+
+    def say(self, *commands: str) -> None:
+        assert self.proc.stdin is not None
+        self.proc.stdin.write("".join(c + "\n" for c in commands))
+        self.proc.stdin.flush()
+
+    def text(self) -> str:
+        return "".join(self.output)
+
+    def exit(self) -> None:
+        self.say("exit")
+        assert self.proc.stdin is not None
+        self.proc.stdin.close()
+        self.proc.wait(timeout=WAIT_S)
+
+
+@contextmanager
+def mavproxy(port: int, workdir: Path, modules: str) -> Iterator[MavproxySession]:
+    exe = str(MAVPROXY) if MAVPROXY.exists() else str(shutil.which("mavproxy.py"))
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            exe,
+            f"--master=udpout:{LOOPBACK}:{port}",
+            f"--state-basedir={workdir}",
+            f"--default-modules={modules}",
+        ],
+        stdin=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        cwd=workdir,
+        env={**os.environ, "HOME": str(workdir)},
+        text=True,
+    )
+    session = MavproxySession(proc)
+    try:
+        assert session.online.wait(START_S), session.text()
+        yield session
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait(timeout=WAIT_S)
+        session.reader.join(timeout=WAIT_S)
+
+
+@NEEDS_MAVPROXY
 def test_mavproxy_arms_the_stub_and_switches_its_mode(stubs, tmp_path):
     # No RC receiver and no overrides from MAVProxy: without FS_THR_ENABLE 0 Rover's radio
     # failsafe would take MANUAL straight back to HOLD (see test_rover_failsafe.py).
     stub, port = stubs.udp(
         settings=StubSettings(initial_mode=RoverMode.HOLD, params={"FS_THR_ENABLE": 0})
     )
-    exe = str(MAVPROXY) if MAVPROXY.exists() else str(shutil.which("mavproxy.py"))
-    # Commands go in on stdin once MAVProxy has seen the vehicle: its --cmd runs before the
-    # first heartbeat, when it cannot yet map "MANUAL" to a Rover mode number.
-    proc = subprocess.Popen(
-        [
-            sys.executable,
-            exe,
-            f"--master=udpout:{LOOPBACK}:{port}",
-            f"--state-basedir={tmp_path}",
-            "--default-modules=link,param,mode,arm,cmdlong",
-        ],
-        stdin=subprocess.PIPE,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.STDOUT,
-        cwd=tmp_path,
-        env={**os.environ, "HOME": str(tmp_path)},
-        text=True,
-    )
-    output: list[str] = []
-    online = threading.Event()
-
-    def read_output() -> None:
-        assert proc.stdout is not None
-        for line in proc.stdout:
-            output.append(line)
-            if "online system 1" in line or "Detected vehicle 1" in line:
-                online.set()
-
-    reader = threading.Thread(target=read_output, daemon=True)
-    reader.start()
-    try:
-        assert online.wait(WAIT_S), "".join(output)
-        assert proc.stdin is not None
-        proc.stdin.write("arm throttle\nmode MANUAL\n")
-        proc.stdin.flush()
-        assert wait_until(lambda: stub.armed and stub.mode == RoverMode.MANUAL), "".join(output)
-        assert wait_until(lambda: any("ARM_DISARM: ACCEPTED" in line for line in output))
-        proc.stdin.write("exit\n")
-        proc.stdin.close()
-        proc.wait(timeout=WAIT_S)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait(timeout=WAIT_S)
-        reader.join(timeout=WAIT_S)
+    with mavproxy(port, tmp_path, "link,param,mode,arm,cmdlong") as gcs:
+        gcs.say("arm throttle", "mode MANUAL")
+        assert wait_until(lambda: stub.armed and stub.mode == RoverMode.MANUAL), gcs.text()
+        assert wait_until(lambda: any("ARM_DISARM: ACCEPTED" in line for line in gcs.output))
+        gcs.exit()
     assert stub.armed and stub.mode == RoverMode.MANUAL
 
 
@@ -96,10 +127,7 @@ FENCE = """63.4389 10.3995
 """
 
 
-@pytest.mark.skipif(
-    not MAVPROXY.exists() and shutil.which("mavproxy.py") is None,
-    reason="MAVProxy is not installed (pip install -e .[dev])",
-)
+@NEEDS_MAVPROXY
 def test_mavproxy_loads_a_waypoint_file_and_a_fence_and_drives_overrides(stubs, tmp_path):
     """``wp load`` (QGC WPL 110) and ``fence load`` (mission protocol, MAV_MISSION_TYPE_FENCE)
     against the stub, then ``rc 1`` / ``rc 3`` overrides reaching the motors of a boat set up
@@ -109,72 +137,28 @@ def test_mavproxy_loads_a_waypoint_file_and_a_fence_and_drives_overrides(stubs, 
     (tmp_path / "fence.txt").write_text(FENCE)
     params = {**RECOMMENDED_BOAT_PARAMS, "FS_THR_ENABLE": 0, "RC_OVERRIDE_TIME": 3.0}
     stub, port = stubs.udp(settings=StubSettings(initial_mode=RoverMode.HOLD, params=params))
-    exe = str(MAVPROXY) if MAVPROXY.exists() else str(shutil.which("mavproxy.py"))
-    proc = subprocess.Popen(
-        [
-            sys.executable,
-            exe,
-            f"--master=udpout:{LOOPBACK}:{port}",
-            f"--state-basedir={tmp_path}",
-            "--default-modules=link,param,mode,arm,cmdlong,wp,fence,rc",
-        ],
-        stdin=subprocess.PIPE,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.STDOUT,
-        cwd=tmp_path,
-        env={**os.environ, "HOME": str(tmp_path)},
-        text=True,
-    )
-    output: list[str] = []
-    online = threading.Event()
-
-    def read_output() -> None:
-        assert proc.stdout is not None
-        for line in proc.stdout:
-            output.append(line)
-            if "online system 1" in line or "Detected vehicle 1" in line:
-                online.set()
-
-    def say(*commands: str) -> None:
-        assert proc.stdin is not None
-        proc.stdin.write("".join(c + "\n" for c in commands))
-        proc.stdin.flush()
-
-    reader = threading.Thread(target=read_output, daemon=True)
-    reader.start()
     fence_type = int(mavutil.mavlink.MAV_MISSION_TYPE_FENCE)
-    try:
-        assert online.wait(WAIT_S), "".join(output)
-        say("wp load mission.txt")
-        assert wait_until(lambda: len(stub.mission) == 4), "".join(output)
+    with mavproxy(port, tmp_path, "link,param,mode,arm,cmdlong,wp,fence,rc") as gcs:
+        gcs.say("wp load mission.txt")
+        assert wait_until(lambda: len(stub.mission) == 4), gcs.text()
         assert [it.command for it in stub.mission] == [16, 16, 178, 16]
         assert (stub.mission[3].x, stub.mission[3].y) == (634395000, 104004000)
-        say("fence load fence.txt")
-        assert wait_until(lambda: len(stub.on_item_types().get(fence_type, [])) >= 5), "".join(
-            output
-        )
+        gcs.say("fence load fence.txt")
+        assert wait_until(lambda: len(stub.on_item_types().get(fence_type, [])) >= 5), gcs.text()
         fence = stub.on_item_types()[fence_type]
         assert fence[0].command == mavutil.mavlink.MAV_CMD_NAV_FENCE_RETURN_POINT
         assert {it.command for it in fence[1:]} == {
             mavutil.mavlink.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION
         }
         assert stub.fence.present  # MAVProxy's upload is a fence the stub enforces
-        say("arm throttle", "mode MANUAL")
-        assert wait_until(lambda: stub.armed and stub.mode == RoverMode.MANUAL), "".join(output)
-        say("rc 1 1700", "rc 3 1350")
+        gcs.say("arm throttle", "mode MANUAL")
+        assert wait_until(lambda: stub.armed and stub.mode == RoverMode.MANUAL), gcs.text()
+        gcs.say("rc 1 1700", "rc 3 1350")
         assert wait_until(lambda: stub.servo_pwm_us == (1700, 1350)), (
             stub.servo_pwm_us,
-            "".join(output),
+            gcs.text(),
         )
         assert stub.counters.overrides_accepted > 0
-        say("rc 1 1500", "rc 3 1500")
+        gcs.say("rc 1 1500", "rc 3 1500")
         assert wait_until(lambda: stub.servo_pwm_us == (1500, 1500))
-        say("exit")
-        assert proc.stdin is not None
-        proc.stdin.close()
-        proc.wait(timeout=WAIT_S)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait(timeout=WAIT_S)
-        reader.join(timeout=WAIT_S)
+        gcs.exit()
