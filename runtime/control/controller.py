@@ -160,7 +160,7 @@ class Controller:
         margin = self.hazards.clearance_m + self.profile.hull_radius_m
         margin += self.config.planning_margin_m
         return halfplanes(
-            self.hazards, nodes, reference[-1, :2], self.solver.halfplanes, margin, self.safe_region
+            self.hazards, nodes, reference[:, :2], self.solver.halfplanes, margin, self.safe_region
         )
 
     def step(

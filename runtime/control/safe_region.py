@@ -40,8 +40,11 @@ nothing in the cost pulls it sideways: the plan stops in front of the face. The 
 ``q_k`` to ``G`` on the side the boat passes (the one ``G`` reaches less far into from the
 line boat -> aim: the shorter way round) takes its place; it keeps ``G`` out and leaves the
 way along it open, so the same pull slides the plan round the corner. A node already inside
-``G`` gets the boat's own tangent. Polygon geometry (orientation, point in polygon, hulls)
-is shapely's; the distances to all edges are one numpy computation.
+``G`` gets the boat's own tangent. Only where the reference (``aim_enu_m``, all its nodes)
+itself crosses ``G``: a reference that goes round (``detour.py``) needs no tangent, and a
+tangent, drawn through its node, would pin the warm start to its boundary. Polygon geometry
+(orientation, point in polygon, hulls) is shapely's; the distances to all edges are one
+numpy computation.
 """
 
 from __future__ import annotations
@@ -124,11 +127,12 @@ def halfplanes(
     config: SafeRegionConfig | None = None,
 ) -> np.ndarray:
     """(N, count, 3) half-planes ``n_x, n_y, offset`` for nodes 1..N of the predicted path
-    ``path_enu_m`` (N+1, 2; node 0 is the boat now), the reference's end ``aim_enu_m``
-    being where the plan is pulled to; rows not needed are :data:`INERT`."""
+    ``path_enu_m`` (N+1, 2; node 0 is the boat now). ``aim_enu_m`` is where the plan is
+    pulled to: the reference's positions (N+1, 2), or only its end (2,); rows not needed
+    are :data:`INERT`."""
     cfg = config or SafeRegionConfig()
     path = np.asarray(path_enu_m, dtype=float).reshape(-1, 2)
-    aim = np.asarray(aim_enu_m, dtype=float).reshape(2)
+    reference = np.asarray(aim_enu_m, dtype=float).reshape(-1, 2)
     q = path[1:]
     out = np.tile(np.asarray(INERT), (q.shape[0], count, 1))
     if hazards.empty or count == 0:
@@ -156,7 +160,7 @@ def halfplanes(
     n_near = within.sum(axis=1).tolist()
     source = e.source.tolist()
     free_l = free.tolist()
-    tangents = _tangents(hazards, path, aim, margin_m)
+    tangents = _tangents(hazards, path, reference, margin_m)
     for k in range(q.shape[0]):
         seen: set[int] = set()
         lead: list[list[float]] = []
@@ -188,7 +192,7 @@ def halfplanes(
 
 
 def _tangents(
-    hazards: HazardMap, path: np.ndarray, aim: np.ndarray, margin_m: float
+    hazards: HazardMap, path: np.ndarray, reference: np.ndarray, margin_m: float
 ) -> dict[tuple[int, int], list[float]]:
     """Half-planes for the nodes a ``keep_out`` stands between and the aim: the tangent from
     the node to the polygon's convex hull grown by the margin, on the side the boat passes.
@@ -199,13 +203,22 @@ def _tangents(
     leaves the way along the tangent open, so the same pull slides the node round the
     corner. The side is the one the hull reaches less far into from the line boat -> aim
     (the shorter way round); it is recomputed every step, and once the plan is on its way
-    round, that side only gets shorter."""
+    round, that side only gets shorter.
+
+    Only where the reference itself runs into the grown hull: a reference that goes round
+    the hazard (a rerouted route, ``detour.py``) pulls the plan round it already, and a
+    tangent through the node would put the warm start on a row's boundary every step (the
+    solvers then need several iterations where they need two)."""
     out: dict[tuple[int, int], list[float]] = {}
     boat, q = path[0], path[1:]
+    aim = reference[-1]
+    ref_line = shapely.linestrings(reference) if len(reference) > 1 else shapely.points(aim)
     for i, poly in enumerate(hazards.keep_out):
         # Mitred, so the grown hull contains the true one (rounded corners): a tangent to it
         # never cuts a corner of the margin.
         hull = poly.convex_hull.buffer(margin_m, join_style="mitre")
+        if len(reference) > 1 and not shapely.intersects(hull, ref_line):
+            continue
         v = np.asarray(hull.exterior.coords, dtype=float)[:-1]
         way = aim - boat
         length = float(np.hypot(*way))

@@ -114,6 +114,30 @@ def test_a_face_across_the_way_is_replaced_by_the_tangent_on_the_shorter_side():
     assert in_reach > 10
 
 
+def test_a_reference_that_goes_round_the_face_gets_no_tangents_and_the_warm_start_is_inside():
+    """The same box, the reference rerouted round its south end (detour.py): the nodes keep
+    the nearest-edge rows, none drawn through the node, so the warm start (the plan along the
+    reference) is strictly inside every row and not on a boundary it would be pinned to;
+    the same reference straight through the box still gets the tangents."""
+    box_ = box(15.0, -2.0, 21.0, 4.0)
+    hz = HazardMap(keep_out=(box_,), clearance_m=1.0)
+    spare = MARGIN_M + 1.5  # the grown box's corners, 1.5 m further out
+    way = [(0.0, 0.0), (15.0 - spare, -2.0 - spare), (21.0 + spare, -2.0 - spare), (40.0, 0.0)]
+    ref = np.concatenate(
+        [np.linspace(a, b, 8)[:-1] for a, b in zip(way, way[1:], strict=False)] + [[way[-1]]]
+    )
+    hp = halfplanes(hz, ref, ref, H, MARGIN_M)
+    used = (hp[:, :, 0] != 0) | (hp[:, :, 1] != 0)
+    assert used.any()
+    slack = np.einsum("nk,nhk->nh", ref[1:], hp[:, :, :2]) - hp[:, :, 2]
+    assert slack[used].min() > 1.0  # the 1.5 m spare the detour keeps, less the corner
+    through = _straight(0, 40)
+    hp = halfplanes(hz, through, through, H, MARGIN_M)
+    used = (hp[:, :, 0] != 0) | (hp[:, :, 1] != 0)
+    slack = np.einsum("nk,nhk->nh", through[1:], hp[:, :, :2]) - hp[:, :, 2]
+    assert np.isclose(slack[used], 0.0).any()  # the tangents, through their nodes
+
+
 def test_intrusion_measures_the_declared_clearance_from_the_hull():
     hz = HazardMap(keep_out=(box(0.0, 0.0, 1.0, 1.0),), clearance_m=1.0)
     got = intrusion_m(hz, np.array([[4.0, 0.5], [2.5, 0.5], [0.5, 0.5]]), hull_radius_m=2.0)
