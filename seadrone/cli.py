@@ -35,6 +35,8 @@ WORKSTATION_PACKAGES = (
 ORIGIN_TEXT = f"{SIMULATION_ORIGIN.latitude_deg},{SIMULATION_ORIGIN.longitude_deg}"
 REPO = Path(__file__).resolve().parent.parent
 THESIS_SCENARIOS = REPO / "scenarios" / "thesis"
+#: The world beyond AIS (issue 15): charted hazards and the fence, perception.
+WORLD_SCENARIOS = (REPO / "scenarios" / "world", REPO / "scenarios" / "perception")
 
 
 def _load(path: str, vessel: str | None) -> Scenario:
@@ -53,6 +55,34 @@ def _summary(r: ResultJson) -> str:
         f"{r['position_error_m']:>7.3f} {head:>7} {sep:>7} {r['collisions']:>4} "
         f"{r['solve_ms']['median']:>7.2f} {r['solve_ms']['p99']:>7.2f} {r['solver_failures']:>5}"
     )
+
+
+def _world_summary(r: ResultJson) -> str:
+    """Hazards (contacts, fence breaches, least hull-hazard distance against the clearance)
+    and perception (false alarms, confirmed tracks) of one run; '-' where it has none."""
+    hz, pc = r.get("hazards"), r.get("perception")
+    cols = ["-"] * 5
+    if hz is not None:
+        least = "-" if hz["min_distance_m"] is None else f"{hz['min_distance_m']:.2f}"
+        cols = [
+            str(hz["contact_steps"]),
+            str(hz["fence_breach_steps"]),
+            least,
+            f"{hz['clearance_m']:g}",
+            str(hz["clearance_kept"]),
+        ]
+    fa = "-" if pc is None else str(pc["false_alarms"])
+    conf = "-" if pc is None else str(pc["confirmed"])
+    return (
+        f"{r['scenario']:<38} {cols[0]:>8} {cols[1]:>8} {cols[2]:>7} {cols[3]:>7} "
+        f"{cols[4]:>5} {fa:>6} {conf:>9}"
+    )
+
+
+WORLD_HEADER = (
+    f"{'world':<38} {'contacts':>8} {'breaches':>8} {'least_m':>7} {'clear_m':>7} "
+    f"{'kept':>5} {'false':>6} {'confirmed':>9}"
+)
 
 
 SUMMARY_HEADER = (
@@ -103,6 +133,25 @@ def cmd_demo(args: argparse.Namespace) -> int:
                 print(f"(no plots: {e})", file=sys.stderr)
             print(_summary(r), flush=True)
             ok &= r["reached"] and r["collisions"] == 0
+    # The world rows: each on its own vessel, with what it must show beside the table's row.
+    world: list[ResultJson] = []
+    for f in sorted(p for d in WORLD_SCENARIOS for p in d.glob("*.toml")):
+        sc = _load(str(f), None)
+        run = simulate(sc, traffic_free=traffic_free)
+        r = run.result
+        write_json_atomic(out / f"{f.stem}.{sc.profile.name}.json", r)
+        try:
+            plot_run(sc, run.history, out / f"{f.stem}.{sc.profile.name}.png")
+        except PlotUnavailable as e:
+            print(f"(no plots: {e})", file=sys.stderr)
+        print(_summary(r), flush=True)
+        world.append(r)
+        hz = r.get("hazards")
+        ok &= r["reached"] and r["collisions"] == 0
+        ok &= hz is None or (hz["contact_steps"] == 0 and hz["clearance_kept"])
+    print(WORLD_HEADER)
+    for r in world:
+        print(_world_summary(r))
     print(f"results and plots in {out}/")
     return ExitCode.OK if ok else ExitCode.FAILED
 
@@ -680,7 +729,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     s.set_defaults(func=cmd_simulate)
 
-    d = sub.add_parser("demo", help="run the thesis scenarios, print a table, write plots")
+    d = sub.add_parser(
+        "demo", help="run the thesis and world scenarios, print a table, write plots"
+    )
     d.add_argument("--out", default="out/demo")
     d.add_argument("--vessels", nargs="+", default=["thesis", "wamv"])
     d.set_defaults(func=cmd_demo)

@@ -221,6 +221,7 @@ class ResultJson(TypedDict, total=False):
     smoothness_traffic_free: Smoothness | None
     colreg_eval: dict[str, Any]
     hazards: dict[str, Any]  # evaluation/hazard_truth.py, when the scenario has a hazard map
+    perception: dict[str, int]  # evaluation/perceived.py, when the scenario has a sensor
     stub_fence_breaches: int | None  # hil, lockstep: the stub's own breach count (AC_Fence)
     # simulate
     solver: str
