@@ -98,6 +98,11 @@ def reroute(
     need_m = hull_radius_m + hazards.clearance_m
     offset_m = need_m + cfg.extra_m
     start = (route.start_state[0], route.start_state[1])
+    if hazards.keep_in is not None and not hazards.keep_in.contains(Point(start)):
+        raise NoDetour(f"the start {_xy(start)} is outside the inclusion fence")
+    for k, poly in enumerate(hazards.keep_out):
+        if poly.contains(Point(start)):
+            raise NoDetour(f"the start {_xy(start)} is inside {_name(hazards, k)}")
     points = [start] + [(w.x_m, w.y_m) for w in route.waypoints]
     strict = _free_region(hazards, need_m)
     free = _free_region(hazards, offset_m)

@@ -99,6 +99,44 @@ def test_north_aligned_sectors_ignore_the_heading_and_bad_messages_are_refused()
     assert inp.take() == [] and inp.refused == 2
 
 
+def test_sectors_are_read_as_ardupilots_proximity_library_reads_them():
+    """AP_Proximity_MAV::handle_msg (ArduPilot 085f9aa): the integer ``increment`` when
+    ``increment_f`` is 0; round(360 / increment) sectors (here 36: entries beyond are not
+    read); sector j centred at j * increment + angle_offset clockwise from the bow; 0,
+    UINT16_MAX and ranges below ``min_distance`` or above ``max_distance`` (cm) are skipped,
+    a range of exactly max_distance is a return."""
+    distances = [NO_RETURN] * 72
+    distances[9] = 3000  # 9 * 10 + 5 = 95 deg: abaft the starboard beam
+    distances[27] = 5000  # = max_distance: kept, at 275 deg
+    distances[0] = 50  # below min_distance
+    distances[3] = 6000  # above max_distance
+    distances[6] = 0  # no return
+    distances[40] = 2000  # beyond the 36 sectors a 10-degree increment has
+    msg = mavlink2.MAVLink_obstacle_distance_message(
+        0,
+        mavlink2.MAV_DISTANCE_SENSOR_LASER,
+        distances,
+        10,
+        100,
+        5000,
+        0.0,
+        5.0,
+        mavlink2.MAV_FRAME_BODY_FRD,
+    )
+    inp = _input()
+    inp.update(msg, 1.0)
+    dets = sorted(inp.take(), key=lambda d: d.x_m)
+    assert len(dets) == 2 and inp.refused == 0
+    port, starboard = dets  # heading north: the bow is north, starboard east
+    b95, b275 = math.radians(95.0), math.radians(275.0)
+    assert (starboard.x_m, starboard.y_m) == pytest.approx(
+        (10.0 + 30.0 * math.sin(b95), 20.0 + 30.0 * math.cos(b95)), abs=1e-6
+    )
+    assert (port.x_m, port.y_m) == pytest.approx(
+        (10.0 + 50.0 * math.sin(b275), 20.0 + 50.0 * math.cos(b275)), abs=1e-6
+    )
+
+
 def test_3d_points_of_one_id_are_one_object_whose_size_is_their_spread():
     inp = _input()
     frd = mavlink2.MAV_FRAME_BODY_FRD

@@ -111,3 +111,26 @@ def test_the_original_waypoints_keep_their_arc_length_along_the_new_route():
     assert got.route.waypoints[got.index[1]] == Waypoint(40.0, 0.0)
     xy = [(0.0, 0.0)] + [(w.x_m, w.y_m) for w in got.route.waypoints]
     assert got.arc_lengths_m() == pytest.approx([10.0, LineString(xy).length])
+
+
+def test_a_start_outside_the_fence_or_in_a_hazard_is_refused_as_such():
+    outside = Route(
+        (60.0, 0.0, 0.0, 0.0, 0.0, 0.0),
+        Pose(40.0, 0.0, None),
+        (Waypoint(40.0, 0.0),),
+        3.0,
+        0.5,
+        5.0,
+    )
+    with pytest.raises(NoDetour, match=r"the start \(60, 0\) is outside the inclusion fence"):
+        reroute(outside, _map(PIER), HULL_M)
+    inside = Route(
+        (20.0, 0.0, 0.0, 0.0, 0.0, 0.0),
+        Pose(40.0, 0.0, None),
+        (Waypoint(40.0, 0.0),),
+        3.0,
+        0.5,
+        5.0,
+    )
+    with pytest.raises(NoDetour, match=r"the start \(20, 0\) is inside h0"):
+        reroute(inside, _map(PIER), HULL_M)
