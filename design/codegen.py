@@ -83,6 +83,20 @@ def _c_option(call_target: str, key: str, value: Any) -> str:
     return f'  AddIpoptStrOption({call_target}, "{key}", "{value}");'
 
 
+#: CasADi's per-call problem creation and solve call, replaced by the kept, reduced problem.
+CASADI_CREATE = """  d->ipopt = CreateIpoptProblem(
+                p_nlp->nx, (double *) d_nlp->lbz, (double *) d_nlp->ubz,
+                p_nlp->ng, (double *) d_nlp->lbz+p_nlp->nx,
+                           (double *) d_nlp->ubz+p_nlp->nx,
+                p->nnz_a, p->nnz_h, 0,
+                p->eval_f, p->eval_g, p->eval_grad_f,
+                p->eval_jac_g, p->eval_h);
+"""
+CASADI_SOLVE = (
+    "  d->status = IpoptSolve(d->ipopt, d_nlp->z, d_nlp->z + p_nlp->nx, &d_nlp->objective,"
+    " d_nlp->lam+p_nlp->nx, d->z_L, d->z_U, d);\n"
+)
+
 HOOKS_PRELUDE = """
 /* ---- seadrone: hooks spliced into CasADi's Ipopt runtime (see design/codegen.py) ---- */
 #include <time.h>
@@ -114,6 +128,274 @@ static bool seadrone_intermediate_cb(ipindex alg_mod, ipindex iter_count, ipnumb
 static void seadrone_add_warm_options(IpoptProblem ipopt) {
   if (!seadrone_warm_mode) return;
 @WARM@
+}
+/* ---- seadrone: the problem a warm solve's Ipopt sees, kept across calls (issue 18) ----
+   CasADi's code creates the Ipopt problem on every call and hands it every variable and row.
+   For a warm solve (every control step but the first and a retry) a problem is created
+   once per set of bounds and kept: IpoptSolve runs again on it (no option registration, no
+   problem construction per call). A cold solve keeps CasADi's own problem, as it was.
+   And it holds only what can move: variables whose bounds are equal (the slacks of unused
+   obstacle slots and hazard nodes) are left out, as Ipopt's fixed_variable_treatment
+   make_parameter would leave them out, and so are rows without a bound (the separation rows
+   of unused slots, unused half-planes), which Ipopt would otherwise carry as free
+   inequalities with a slack each, in the KKT matrix MUMPS factorises at every iteration.
+   The callbacks expand to CasADi's full vectors, call CasADi's own callbacks and gather
+   back. Fixed variables keep their bound value; a left-out row's multiplier is 0, as is a
+   fixed variable's (what Ipopt 3.11 reports for them). */
+#include <stdlib.h>
+#include <string.h>
+#define SEADRONE_KEPT_PROBLEMS 6
+#define SEADRONE_INF_BOUND 1e19 /* Ipopt's nlp_lower/upper_bound_inf */
+struct seadrone_kept {
+  int in_use, warm;
+  unsigned long last_used;
+  double* bounds;            /* lbz, ubz as given (2 (nx + ng)): the key */
+  ipindex n, m, nnz_a, nnz_h;
+  ipindex *xi, *gi, *ai, *hi; /* kept entry -> CasADi's index */
+  ipindex *a_row, *a_col, *h_row, *h_col;
+  double *x_l, *x_u, *g_l, *g_u;
+  IpoptProblem ipopt;
+};
+static struct seadrone_kept seadrone_kept[SEADRONE_KEPT_PROBLEMS];
+static unsigned long seadrone_clock = 0;
+static struct seadrone_kept* seadrone_now = 0;
+static int seadrone_kept_solve = 0; /* this call runs on a kept problem (else CasADi's own) */
+/* Full-size work vectors (CasADi's sizes), allocated once. */
+static double *seadrone_x, *seadrone_buf, *seadrone_lam, *seadrone_jac, *seadrone_hess;
+static double *seadrone_xr, *seadrone_gr, *seadrone_lgr, *seadrone_zlr, *seadrone_zur;
+
+static void seadrone_expand(const struct seadrone_kept* k, const ipnumber* x) {
+  for (ipindex i = 0; i < k->n; ++i) seadrone_x[k->xi[i]] = x[i];
+}
+static bool seadrone_f(ipindex n, ipnumber* x, bool new_x, ipnumber* obj, UserDataPtr ud) {
+  struct casadi_ipopt_data* d = (struct casadi_ipopt_data*) ud;
+  seadrone_expand(seadrone_now, x);
+  return d->prob->eval_f(d->prob->nlp->nx, seadrone_x, new_x, obj, ud);
+}
+static bool seadrone_grad_f(ipindex n, ipnumber* x, bool new_x, ipnumber* grad, UserDataPtr ud) {
+  struct casadi_ipopt_data* d = (struct casadi_ipopt_data*) ud;
+  const struct seadrone_kept* k = seadrone_now;
+  seadrone_expand(k, x);
+  if (!d->prob->eval_grad_f(d->prob->nlp->nx, seadrone_x, new_x, seadrone_buf, ud)) return false;
+  for (ipindex i = 0; i < k->n; ++i) grad[i] = seadrone_buf[k->xi[i]];
+  return true;
+}
+static bool seadrone_g(ipindex n, ipnumber* x, bool new_x, ipindex m, ipnumber* g, UserDataPtr ud) {
+  struct casadi_ipopt_data* d = (struct casadi_ipopt_data*) ud;
+  const struct seadrone_kept* k = seadrone_now;
+  seadrone_expand(k, x);
+  if (!d->prob->eval_g(d->prob->nlp->nx, seadrone_x, new_x, d->prob->nlp->ng, seadrone_buf, ud))
+    return false;
+  for (ipindex i = 0; i < k->m; ++i) g[i] = seadrone_buf[k->gi[i]];
+  return true;
+}
+static bool seadrone_jac_g(ipindex n, ipnumber* x, bool new_x, ipindex m, ipindex nele,
+                           ipindex* i_row, ipindex* j_col, ipnumber* values, UserDataPtr ud) {
+  struct casadi_ipopt_data* d = (struct casadi_ipopt_data*) ud;
+  const struct seadrone_kept* k = seadrone_now;
+  if (!values) {
+    memcpy(i_row, k->a_row, sizeof(ipindex) * k->nnz_a);
+    memcpy(j_col, k->a_col, sizeof(ipindex) * k->nnz_a);
+    return true;
+  }
+  seadrone_expand(k, x);
+  if (!d->prob->eval_jac_g(d->prob->nlp->nx, seadrone_x, new_x, d->prob->nlp->ng,
+                           d->prob->nnz_a, 0, 0, seadrone_jac, ud))
+    return false;
+  for (ipindex i = 0; i < k->nnz_a; ++i) values[i] = seadrone_jac[k->ai[i]];
+  return true;
+}
+static bool seadrone_h(ipindex n, ipnumber* x, bool new_x, ipnumber obj_factor, ipindex m,
+                       ipnumber* lambda, bool new_lambda, ipindex nele, ipindex* i_row,
+                       ipindex* j_col, ipnumber* values, UserDataPtr ud) {
+  struct casadi_ipopt_data* d = (struct casadi_ipopt_data*) ud;
+  const struct seadrone_kept* k = seadrone_now;
+  if (!values) {
+    memcpy(i_row, k->h_row, sizeof(ipindex) * k->nnz_h);
+    memcpy(j_col, k->h_col, sizeof(ipindex) * k->nnz_h);
+    return true;
+  }
+  seadrone_expand(k, x);
+  for (ipindex i = 0; i < k->m; ++i) seadrone_lam[k->gi[i]] = lambda[i];
+  if (!d->prob->eval_h(d->prob->nlp->nx, seadrone_x, new_x, obj_factor, d->prob->nlp->ng,
+                       seadrone_lam, new_lambda, d->prob->nnz_h, 0, 0, seadrone_hess, ud))
+    return false;
+  for (ipindex i = 0; i < k->nnz_h; ++i) values[i] = seadrone_hess[k->hi[i]];
+  return true;
+}
+
+static void seadrone_forget(struct seadrone_kept* k) {
+  if (!k->in_use) return;
+  FreeIpoptProblem(k->ipopt);
+  free(k->bounds); free(k->xi); free(k->gi); free(k->ai); free(k->hi);
+  free(k->a_row); free(k->a_col); free(k->h_row); free(k->h_col);
+  free(k->x_l); free(k->x_u); free(k->g_l); free(k->g_u);
+  memset(k, 0, sizeof *k);
+}
+
+/* The kept problem for these bounds and this option set, made if there is none (the least
+   recently used one is replaced). NULL when out of memory or Ipopt refuses the problem. */
+static IpoptProblem seadrone_problem(struct casadi_ipopt_data* d) {
+  const struct casadi_ipopt_prob* p = d->prob;
+  const struct casadi_nlpsol_prob* p_nlp = p->nlp;
+  const struct casadi_nlpsol_data* d_nlp = d->nlp;
+  casadi_int nx = p_nlp->nx, ng = p_nlp->ng, nz = nx + ng;
+  struct seadrone_kept* k = 0;
+  struct seadrone_kept* oldest = &seadrone_kept[0];
+  ipindex *x_at, *g_at;
+  casadi_int i, cc, el;
+  if (!seadrone_x) {
+    seadrone_x = malloc(sizeof(double) * nx);
+    seadrone_buf = malloc(sizeof(double) * (nx > ng ? nx : ng));
+    seadrone_lam = calloc(ng ? ng : 1, sizeof(double));
+    seadrone_jac = malloc(sizeof(double) * (p->nnz_a ? p->nnz_a : 1));
+    seadrone_hess = malloc(sizeof(double) * (p->nnz_h ? p->nnz_h : 1));
+    seadrone_xr = malloc(sizeof(double) * nx);
+    seadrone_zlr = malloc(sizeof(double) * nx);
+    seadrone_zur = malloc(sizeof(double) * nx);
+    seadrone_gr = malloc(sizeof(double) * (ng ? ng : 1));
+    seadrone_lgr = malloc(sizeof(double) * (ng ? ng : 1));
+    if (!seadrone_x || !seadrone_buf || !seadrone_lam || !seadrone_jac || !seadrone_hess ||
+        !seadrone_xr || !seadrone_zlr || !seadrone_zur || !seadrone_gr || !seadrone_lgr)
+      return 0;
+  }
+  seadrone_clock++;
+  for (i = 0; i < SEADRONE_KEPT_PROBLEMS; ++i) {
+    struct seadrone_kept* c = &seadrone_kept[i];
+    if (c->in_use && c->warm == seadrone_warm_mode &&
+        memcmp(c->bounds, d_nlp->lbz, sizeof(double) * nz) == 0 &&
+        memcmp(c->bounds + nz, d_nlp->ubz, sizeof(double) * nz) == 0) {
+      c->last_used = seadrone_clock;
+      seadrone_now = c;
+      return c->ipopt;
+    }
+    if (!c->in_use || (oldest->in_use && c->last_used < oldest->last_used)) oldest = c;
+  }
+  k = oldest;
+  seadrone_forget(k);
+  k->bounds = malloc(sizeof(double) * 2 * nz);
+  k->xi = malloc(sizeof(ipindex) * nx);
+  k->gi = malloc(sizeof(ipindex) * (ng ? ng : 1));
+  x_at = malloc(sizeof(ipindex) * nx);
+  g_at = malloc(sizeof(ipindex) * (ng ? ng : 1));
+  if (!k->bounds || !k->xi || !k->gi || !x_at || !g_at) {
+    free(x_at); free(g_at); k->in_use = 1; k->ipopt = 0; seadrone_forget(k);
+    return 0;
+  }
+  memcpy(k->bounds, d_nlp->lbz, sizeof(double) * nz);
+  memcpy(k->bounds + nz, d_nlp->ubz, sizeof(double) * nz);
+  k->n = 0;
+  for (i = 0; i < nx; ++i) {
+    x_at[i] = -1;
+    if (d_nlp->lbz[i] != d_nlp->ubz[i]) { x_at[i] = k->n; k->xi[k->n++] = (ipindex) i; }
+  }
+  k->m = 0;
+  for (i = 0; i < ng; ++i) {
+    double lo = d_nlp->lbz[nx + i], hi = d_nlp->ubz[nx + i];
+    g_at[i] = -1;
+    if (lo > -SEADRONE_INF_BOUND || hi < SEADRONE_INF_BOUND) {
+      g_at[i] = k->m; k->gi[k->m++] = (ipindex) i;
+    }
+  }
+  k->ai = malloc(sizeof(ipindex) * (p->nnz_a ? p->nnz_a : 1));
+  k->a_row = malloc(sizeof(ipindex) * (p->nnz_a ? p->nnz_a : 1));
+  k->a_col = malloc(sizeof(ipindex) * (p->nnz_a ? p->nnz_a : 1));
+  k->hi = malloc(sizeof(ipindex) * (p->nnz_h ? p->nnz_h : 1));
+  k->h_row = malloc(sizeof(ipindex) * (p->nnz_h ? p->nnz_h : 1));
+  k->h_col = malloc(sizeof(ipindex) * (p->nnz_h ? p->nnz_h : 1));
+  k->x_l = malloc(sizeof(double) * (k->n ? k->n : 1));
+  k->x_u = malloc(sizeof(double) * (k->n ? k->n : 1));
+  k->g_l = malloc(sizeof(double) * (k->m ? k->m : 1));
+  k->g_u = malloc(sizeof(double) * (k->m ? k->m : 1));
+  k->in_use = 1;
+  k->ipopt = 0;
+  if (!k->ai || !k->a_row || !k->a_col || !k->hi || !k->h_row || !k->h_col || !k->x_l ||
+      !k->x_u || !k->g_l || !k->g_u) {
+    free(x_at); free(g_at); seadrone_forget(k);
+    return 0;
+  }
+  /* CasADi's sparsity patterns are compressed columns: column = variable (Jacobian) or
+     the Hessian's column; the same order as casadi_ipopt_sparsity. */
+  k->nnz_a = 0;
+  {
+    const casadi_int* sp = p->sp_a;
+    const casadi_int* colind = sp + 2;
+    const casadi_int* row = colind + sp[1] + 1;
+    for (cc = 0; cc < sp[1]; ++cc)
+      for (el = colind[cc]; el < colind[cc + 1]; ++el)
+        if (g_at[row[el]] >= 0 && x_at[cc] >= 0) {
+          k->ai[k->nnz_a] = (ipindex) el;
+          k->a_row[k->nnz_a] = g_at[row[el]];
+          k->a_col[k->nnz_a] = x_at[cc];
+          k->nnz_a++;
+        }
+  }
+  k->nnz_h = 0;
+  if (p->sp_h) {
+    const casadi_int* sp = p->sp_h;
+    const casadi_int* colind = sp + 2;
+    const casadi_int* row = colind + sp[1] + 1;
+    for (cc = 0; cc < sp[1]; ++cc)
+      for (el = colind[cc]; el < colind[cc + 1]; ++el)
+        if (x_at[row[el]] >= 0 && x_at[cc] >= 0) {
+          k->hi[k->nnz_h] = (ipindex) el;
+          k->h_row[k->nnz_h] = x_at[row[el]];
+          k->h_col[k->nnz_h] = x_at[cc];
+          k->nnz_h++;
+        }
+  }
+  for (i = 0; i < k->n; ++i) {
+    k->x_l[i] = d_nlp->lbz[k->xi[i]];
+    k->x_u[i] = d_nlp->ubz[k->xi[i]];
+  }
+  for (i = 0; i < k->m; ++i) {
+    k->g_l[i] = d_nlp->lbz[nx + k->gi[i]];
+    k->g_u[i] = d_nlp->ubz[nx + k->gi[i]];
+  }
+  free(x_at); free(g_at);
+  k->warm = seadrone_warm_mode;
+  k->last_used = seadrone_clock;
+  k->ipopt = CreateIpoptProblem(k->n, k->x_l, k->x_u, k->m, k->g_l, k->g_u, k->nnz_a,
+                                k->nnz_h, 0, seadrone_f, seadrone_g, seadrone_grad_f,
+                                seadrone_jac_g, seadrone_h);
+  if (!k->ipopt) { seadrone_forget(k); return 0; }
+  SetIntermediateCallback(k->ipopt, seadrone_intermediate_cb);
+  seadrone_now = k;
+  return k->ipopt;
+}
+
+/* IpoptSolve on the kept problem, from and into CasADi's full vectors (d->nlp->z: x then g,
+   d->nlp->lam: x's multipliers then g's, d->z_L/z_U: the bound multipliers). */
+static enum ApplicationReturnStatus seadrone_solve(struct casadi_ipopt_data* d) {
+  const struct seadrone_kept* k = seadrone_now;
+  struct casadi_nlpsol_data* d_nlp = d->nlp;
+  casadi_int nx = d->prob->nlp->nx, ng = d->prob->nlp->ng, i;
+  enum ApplicationReturnStatus status;
+  if (!d->ipopt || !k) return Insufficient_Memory;
+  for (i = 0; i < nx; ++i)  /* a fixed variable sits at its bound, as Ipopt would put it */
+    seadrone_x[i] = d_nlp->lbz[i] == d_nlp->ubz[i] ? d_nlp->lbz[i] : d_nlp->z[i];
+  for (i = 0; i < k->n; ++i) {
+    seadrone_xr[i] = d_nlp->z[k->xi[i]];
+    seadrone_zlr[i] = d->z_L[k->xi[i]];
+    seadrone_zur[i] = d->z_U[k->xi[i]];
+  }
+  for (i = 0; i < k->m; ++i) seadrone_lgr[i] = d_nlp->lam[nx + k->gi[i]];
+  memset(seadrone_lam, 0, sizeof(double) * ng);
+  status = IpoptSolve(d->ipopt, seadrone_xr, seadrone_gr, &d_nlp->objective, seadrone_lgr,
+                      seadrone_zlr, seadrone_zur, d);
+  seadrone_expand(k, seadrone_xr);
+  memcpy(d_nlp->z, seadrone_x, sizeof(double) * nx);
+  memset(d->z_L, 0, sizeof(double) * nx);
+  memset(d->z_U, 0, sizeof(double) * nx);
+  for (i = 0; i < k->n; ++i) {
+    d->z_L[k->xi[i]] = seadrone_zlr[i];
+    d->z_U[k->xi[i]] = seadrone_zur[i];
+  }
+  memset(d_nlp->lam + nx, 0, sizeof(double) * ng);
+  for (i = 0; i < k->m; ++i) d_nlp->lam[nx + k->gi[i]] = seadrone_lgr[i];
+  /* every row's value at the answer, the left-out ones too */
+  if (!d->prob->eval_g(nx, d_nlp->z, true, ng, d_nlp->z + nx, d)) status = Invalid_Number_Detected;
+  return status;
 }
 """
 
@@ -256,11 +538,23 @@ def generate(out_dir: Path = GENERATED_DIR, cfg: OcpConfig | None = None) -> dic
     warm = "\n".join(_c_option("ipopt", k, v) for k, v in cfg.ipopt_warm.items())
     prelude = fill(HOOKS_PRELUDE, WARM=warm)
     src = splice(src, "void casadi_ipopt_presolve(", prelude + "\nvoid casadi_ipopt_presolve(")
+    # A warm solve's problem: kept across calls, without fixed variables and free rows
+    # (seadrone_problem / seadrone_solve in HOOKS_PRELUDE). A cold solve keeps CasADi's own.
     src = splice(
         src,
-        "                p->eval_jac_g, p->eval_h);\n}",
-        "                p->eval_jac_g, p->eval_h);\n"
-        "  SetIntermediateCallback(d->ipopt, seadrone_intermediate_cb);\n}",
+        CASADI_CREATE,
+        "  seadrone_kept_solve = 0;\n  if (seadrone_warm_mode) {\n"
+        "    d->ipopt = seadrone_problem(d);\n    seadrone_kept_solve = d->ipopt != 0;\n  }\n"
+        "  if (!seadrone_kept_solve) {\n"
+        + CASADI_CREATE
+        + "  SetIntermediateCallback(d->ipopt, seadrone_intermediate_cb);\n  }\n",
+    )
+    src = splice(
+        src,
+        CASADI_SOLVE,
+        "  if (seadrone_kept_solve) {\n    d->status = seadrone_solve(d);\n  } else {\n"
+        + CASADI_SOLVE
+        + "  }\n",
     )
     # Warm options must come after CasADi's AddIpopt*Option calls, which follow presolve.
     src = splice(
@@ -270,10 +564,11 @@ def generate(out_dir: Path = GENERATED_DIR, cfg: OcpConfig | None = None) -> dic
         "  seadrone_add_warm_options(d->ipopt);\n"
         "  casadi_ipopt_solve(d);",
     )
-    src = splice(
+    src = splice(  # a warm solve's problem is kept (seadrone_problem), not freed
         src,
         "  FreeIpoptProblem(d->ipopt);\n",
-        "  seadrone_ipopt_status = (int) d->status;\n  FreeIpoptProblem(d->ipopt);\n",
+        "  seadrone_ipopt_status = (int) d->status;\n"
+        "  if (!seadrone_kept_solve) FreeIpoptProblem(d->ipopt);\n",
     )
     dims = dict(
         NW=lay.n_w, NG=lay.n_g, NP=lay.n_p, N=cfg.steps, K=cfg.obstacle_slots, H=cfg.halfplanes

@@ -48,6 +48,8 @@ def test_manifest_describes_the_layout_the_ocp_uses():
     assert man["constraints"]["halfplanes"] == list(lay.constraint_offsets()["halfplanes"])
     src = (GENERATED_DIR / "seadrone_mpc.c").read_text()
     assert man["manifest_id"] in src
-    assert src.count("SetIntermediateCallback(") == 1  # the iteration-count hook is in
+    # the iteration-count hook is on CasADi's problem (cold solves) and on the kept ones (warm)
+    assert src.count("SetIntermediateCallback(") == 2
+    assert "d->ipopt = seadrone_problem(d);" in src and "d->status = seadrone_solve(d);" in src
     for key in cfg.ipopt_warm:  # every warm option is spliced in
         assert f'"{key}"' in src

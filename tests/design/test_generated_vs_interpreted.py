@@ -110,7 +110,11 @@ import tests.design.test_generated_vs_interpreted as t
 s = MpcSolver.load(load_profile("wamv"), library={str(out)!r})
 state, ref, obs = t.reference_problem(s)
 plan = s.solve(state, ref, obs, previous_thrust=(80.0, 90.0))
-print(json.dumps({{"ok": plan.ok, "w": s._out_w.tolist(), "iterations": plan.iterations}}))
+w = s._out_w.tolist()
+warm = [s.solve(state, ref, obs, previous_thrust=(80.0, 90.0), elapsed_s=0.1) for _ in range(2)]
+print(json.dumps({{"ok": plan.ok, "w": w, "iterations": plan.iterations,
+                  "warm_ok": all(p.ok and p.attempts == 1 for p in warm),
+                  "w_warm": s._out_w.tolist()}}))
 """
     res = subprocess.run(
         [sys.executable, "-c", code], check=True, capture_output=True, text=True, cwd=REPO
@@ -119,6 +123,12 @@ print(json.dumps({{"ok": plan.ok, "w": s._out_w.tolist(), "iterations": plan.ite
     assert other["ok"]
     np.testing.assert_allclose(np.array(other["w"]), solver._out_w, atol=1e-5)
     assert plan.ok
+    # two warm steps: the second one on the problem the first one kept (issue 18)
+    for _ in range(2):
+        warm = solver.solve(state, ref, obstacles, previous_thrust=(80.0, 90.0), elapsed_s=0.1)
+        assert warm.ok and warm.attempts == 1
+    assert other["warm_ok"]
+    np.testing.assert_allclose(np.array(other["w_warm"]), solver._out_w, atol=1e-5)
 
 
 BEFORE_HALFPLANES = Path(__file__).parent / "data" / "reference_before_halfplanes.json"
@@ -178,3 +188,64 @@ def test_compiled_solver_matches_casadis_interpreted_solve_with_active_halfplane
     assert interp.stats()["success"]
     np.testing.assert_allclose(solver._out_w, np.array(sol["x"]).ravel(), atol=1e-5)
     assert float(sol["f"]) == pytest.approx(float(solver._out_f[0]), rel=1e-8)
+
+
+def _warm_step(solver: MpcSolver):
+    """The reference problem solved cold, then the warm call of the next step (0.1 s on) as
+    the binding makes it: (parameters, guess) of that warm call."""
+    solver.reset()
+    state, ref, obstacles = reference_problem(solver)
+    solver.solve(state, ref, obstacles, previous_thrust=(80.0, 90.0))
+    assert solver._warm is not None
+    guess = solver._shifted(solver._warm, 0.1, state)
+    return solver._p.copy(), guess
+
+
+def test_a_warm_solve_on_the_reduced_kept_problem_matches_casadis_interpreted_warm_solve(
+    compiled,
+):
+    """A warm solve runs on the problem without fixed variables and unbounded rows (issue 18):
+    the same optimum as CasADi's interpreted warm solve of the whole problem, within
+    Ipopt's tolerance, in as many iterations."""
+    solver = compiled
+    p, guess = _warm_step(solver)
+    assert solver._call(True, p, guess) == 0
+    iterations = int(solver.lib.seadrone_mpc_last_iterations())
+    ocp = load_config()
+    warm = build_solver(
+        ocp, "interpreted_warm", **{f"ipopt.{k}": v for k, v in ocp.ipopt_warm.items()}
+    )
+    sol = warm(
+        x0=guess.w,
+        lam_x0=guess.lam_w,
+        lam_g0=guess.lam_g,
+        p=p,
+        lbx=solver._lbw,
+        ubx=solver._ubw,
+        lbg=solver._lbg,
+        ubg=solver._ubg,
+    )
+    assert warm.stats()["success"]
+    w = np.array(sol["x"]).ravel()
+    states, thrusts = solver._blk["variables", "states"], solver._blk["variables", "thrusts"]
+    np.testing.assert_allclose(solver._out_w[states], w[states], atol=1e-5)
+    np.testing.assert_allclose(solver._out_w[thrusts], w[thrusts], atol=1e-2)  # N
+    np.testing.assert_allclose(solver._out_g, np.array(sol["g"]).ravel(), atol=1e-5)
+    assert abs(iterations - warm.stats()["iter_count"]) <= 1
+
+
+def test_a_kept_problem_answers_as_a_new_one(compiled):
+    """The same warm call before and after solves on other bounds (another kept problem, a
+    cold solve) gives the same answer to the bit: nothing of one call leaks into the next."""
+    solver = compiled
+    p, guess = _warm_step(solver)
+    assert solver._call(True, p, guess) == 0
+    first = (solver._out_w.copy(), solver._out_lam_w.copy(), solver._out_lam_g.copy())
+    saved_ubw = solver._ubw.copy()
+    solver._ubw[solver._blk["variables", "slacks"]] = np.inf  # every slot's slack free
+    assert solver._call(True, p, guess) == 0
+    assert solver._call(False, p, guess) == 0
+    solver._ubw[:] = saved_ubw
+    assert solver._call(True, p, guess) == 0
+    for a, b in zip(first, (solver._out_w, solver._out_lam_w, solver._out_lam_g), strict=True):
+        np.testing.assert_array_equal(a, b)
