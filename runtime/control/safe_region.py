@@ -49,6 +49,7 @@ numpy computation.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -82,7 +83,10 @@ class _Edges:
     keep_in: np.ndarray  # (sources,) True for the inclusion polygon
 
 
+@functools.lru_cache(maxsize=8)
 def _edges(hazards: HazardMap) -> _Edges:
+    """The map's edges, built once per map (the controller's map changes only with a new
+    fence)."""
     a, b, nrm, src = [], [], [], []
     polys: list[Polygon] = list(hazards.keep_out)
     if hazards.keep_in is not None:
@@ -153,8 +157,7 @@ def halfplanes(
     on_edge = dist <= _ON_EDGE_M
     n = np.where(on_edge[..., None], e.free_normal[None], n)
     offset = np.einsum("nmk,nmk->nm", n, c) + margin_m
-    rows = np.concatenate([n, offset[..., None]], axis=2).tolist()  # plain floats, fast to scan
-    near_pt = c.tolist()
+    rows_nm = np.concatenate([n, offset[..., None]], axis=2)
     within = dist <= margin_m + cfg.reach_m
     order = np.argsort(np.where(within, dist, np.inf), axis=1, kind="stable")
     n_near = within.sum(axis=1).tolist()
@@ -162,30 +165,35 @@ def halfplanes(
     free_l = free.tolist()
     tangents = _tangents(hazards, path, reference, margin_m)
     for k in range(q.shape[0]):
+        # Only the edges in reach, as plain floats (fast to scan; converting all N x M rows
+        # was most of this function's time with a harbour's few hundred edges).
+        near = order[k, : n_near[k]]
+        rows = rows_nm[k, near].tolist()
+        near_pt = c[k, near].tolist()
         seen: set[int] = set()
         lead: list[list[float]] = []
-        rest: list[list[float]] = []
-        for m in order[k, : n_near[k]].tolist():
+        rest: list[int] = []
+        for j, m in enumerate(near.tolist()):
             i = source[m]
             if i in seen:
                 # Inside a keep_out (or outside the keep_in) only the nearest way out counts:
                 # the ways out through other edges point elsewhere and together are empty.
                 # Behind a keep_out the tangent alone stands for it.
                 if free_l[k][i] and (k, i) not in tangents:
-                    rest.append(m)
+                    rest.append(j)
                 continue
             seen.add(i)
-            lead.append(tangents.get((k, i), rows[k][m]))
+            lead.append(tangents.get((k, i), rows[j]))
         chosen = lead[:count]
-        for m in rest:
+        for j in rest:
             if len(chosen) == count:
                 break
             # An edge whose nearest point a row already keeps out by the margin adds nothing
             # (every other edge of a convex polygon, two edges meeting at the nearest vertex).
-            cx, cy = near_pt[k][m]
+            cx, cy = near_pt[j]
             if any(r[0] * cx + r[1] * cy <= r[2] - margin_m + _SAME_PLANE for r in chosen):
                 continue
-            chosen.append(rows[k][m])
+            chosen.append(rows[j])
         if chosen:
             out[k, : len(chosen)] = chosen
     return out
@@ -214,12 +222,9 @@ def _tangents(
     aim = reference[-1]
     ref_line = shapely.linestrings(reference) if len(reference) > 1 else shapely.points(aim)
     for i, poly in enumerate(hazards.keep_out):
-        # Mitred, so the grown hull contains the true one (rounded corners): a tangent to it
-        # never cuts a corner of the margin.
-        hull = poly.convex_hull.buffer(margin_m, join_style="mitre")
+        hull, v = _grown_hull(poly, margin_m)
         if len(reference) > 1 and not shapely.intersects(hull, ref_line):
             continue
-        v = np.asarray(hull.exterior.coords, dtype=float)[:-1]
         way = aim - boat
         length = float(np.hypot(*way))
         if length == 0.0:
@@ -243,6 +248,16 @@ def _tangents(
                 # past the corner, which leads round it too.
                 out[(k, i)] = boat_row
     return out
+
+
+@functools.lru_cache(maxsize=64)
+def _grown_hull(poly: Polygon, margin_m: float) -> tuple[Polygon, np.ndarray]:
+    """The polygon's convex hull grown by the margin, mitred (so it contains the true grown
+    hull's rounded corners: a tangent to it never cuts a corner of the margin), and its
+    vertices; once per polygon and margin."""
+    hull = poly.convex_hull.buffer(margin_m, join_style="mitre")
+    shapely.prepare(hull)
+    return hull, np.asarray(hull.exterior.coords, dtype=float)[:-1]
 
 
 def _tangent(v: np.ndarray, q: np.ndarray, aim: np.ndarray, pass_left: bool) -> list[float]:
