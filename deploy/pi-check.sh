@@ -51,6 +51,9 @@ py=${PY:-$here/.venv/bin/python}
 tests=${PI_CHECK_TESTS:-runtime/test_solver_binding.py runtime/test_sdnotify.py runtime/test_situation.py runtime/test_tracks.py runtime/test_scenario_files.py}
 count_backends=${PI_CHECK_COUNT:-}
 read -r ticks_a ticks_b <<<"${PI_CHECK_TICKS:-10 30}"
+# The Pi 4 estimate of a tick's arm64 count (deploy/README.md): a Cortex-A72 at 1.5 GHz, IPC
+# 1.0 (0.7-1.2 as the range), the loop at 10 Hz, x 1.6 for what the replay leaves out.
+pi_ghz=1.5 pi_ipc="1.0 0.7 1.2" pi_hz=10 pi_overhead=1.6
 count_scenario=scenarios/colreg/head_on.toml # a tracked vessel ahead: planner, tracker, a slot
 count_seconds=$(awk -v t="$ticks_b" 'BEGIN { print t / 10 + 1 }')
 backends="ipopt sqp rti"
@@ -369,13 +372,18 @@ count_instructions() { # SUITE ROOT: callgrind totals of two replays per backend
       echo "x86_64 $b $n $(awk '/^totals:/ { print $2 }' "$work/cg.out")" >>"$out"
     done
   done
-  awk -v a="$ticks_a" -v b="$ticks_b" '
+  awk -v a="$ticks_a" -v b="$ticks_b" -v ghz="$pi_ghz" -v ipc="$pi_ipc" -v hz="$pi_hz" \
+    -v over="$pi_overhead" '
     { ir[$1 " " $2 " " $3] = $4; seen[$2] = 1 }
     END {
+      split(ipc, c, " ")
       for (k in seen) {
         arm = (ir["arm64 " k " " b] - ir["arm64 " k " " a]) / (b - a)
         x86 = (ir["x86_64 " k " " b] - ir["x86_64 " k " " a]) / (b - a)
-        printf "per tick %s: arm64 %.3g instructions, x86-64 %.3g (ratio %.2f)\n", k, arm, x86, arm / x86
+        share = 100 * arm * hz / (ghz * 1e9)  # percent of one core at IPC 1
+        printf "per tick %s: arm64 %.3g instructions, x86-64 %.3g (ratio %.2f); Pi 4 estimate %.0f %% of one core (%.0f-%.0f), with the loop'"'"'s overhead %.0f %% (%.0f-%.0f)\n", \
+          k, arm, x86, arm / x86, share / c[1], share / c[3], share / c[2], \
+          over * share / c[1], over * share / c[3], over * share / c[2]
       }
     }' "$out" | tee -a "$out" | sed "s/^/pi-check: $suite: /"
 }
