@@ -66,3 +66,12 @@ def test_the_head_on_vessel_passes_port_to_port(results):
     (o,) = r["obstacles"]
     assert o["encounter"] == "head_on"
     assert o["own_side"] == "port"
+
+
+@pytest.mark.slow
+def test_multiple_stationary_obstacles_are_passed_on_a_curve_the_hull_can_follow(results):
+    """Issue 14: max |sway| <= 0.5 m/s and a thruster at a limit <= 5 % of the time (the
+    reference bent onto each keep-out circle slid the hull at 0.92 m/s)."""
+    r = results(THESIS / "multiple_stationary_obstacles.toml", "thesis")
+    assert r["smoothness"]["max_sway_m_s"] <= 0.5, r["smoothness"]
+    assert r["smoothness"]["thrust_at_limit_fraction"] <= 0.05, r["smoothness"]
