@@ -91,6 +91,7 @@ class LoopTimes:
     ipopt_fallbacks: int
     prepare_ms: list[float]
     ipopt_calls: list[list[IpoptCall]]  # per step, every Ipopt call it made (ipopt backend)
+    qrqp_fallbacks: int = 0  # rti: QPs the structured interior point handed to qrqp
 
 
 def _record_ipopt_calls(solver: MpcSolver, into: list[IpoptCall]) -> None:
@@ -119,12 +120,17 @@ def timed_loop(
     backend: str,
     hazards: HazardMap = NO_HAZARDS,
     solver: MpcSolver | None = None,
+    rti_qp: str = "ipm",
 ) -> LoopTimes:
     """One closed loop on ``backend`` (or on ``solver``, loaded for this scenario), recording
-    each step's time and exact problem."""
+    each step's time and exact problem. ``rti_qp`` "qrqp" makes RTI solve its QPs with qrqp
+    alone (the solver before the structured interior point, ``FastSolver.rti_qp``)."""
     cfg = controller_config(sc)
     if solver is None:
         solver = MpcSolver.load(sc.profile, weights=cfg.weights or None, backend=backend)
+    fast = getattr(solver, "fast", None)
+    if fast is not None:
+        fast.rti_qp = rti_qp
     ctrl = Controller.for_route(sc.route, sc.profile, solver, cfg, hazards)
     plant = Plant(sc.profile, np.array(sc.start_state), np.array(sc.current_enu_m_s))
     out = LoopTimes([], [], [], 0, [], [])
@@ -146,6 +152,8 @@ def timed_loop(
         state = plant.step(plan.thrust_n, period)
         if within_goal(sc, state) and ctrl.at_rest(state):
             break
+    if fast is not None and rti_qp == "ipm":
+        out.qrqp_fallbacks = fast.qrqp_fallbacks
     return out
 
 
@@ -312,6 +320,11 @@ BENCH_HAZARDS = HazardMap(
 )
 
 
+#: The RTI stack with qrqp as its QP solver (what RTI was before the structured interior
+#: point of design/rti_riccati.py), run beside it for the comparison.
+RTI_QRQP = "rti_qrqp"
+
+
 def hazard_case(sc: Scenario) -> dict[str, Any]:
     """Median and p99 solve time of each backend with the hazard half-planes in use
     (:data:`BENCH_HAZARDS`) beside the same route without them (all rows inert): the route
@@ -331,12 +344,17 @@ def hazard_case(sc: Scenario) -> dict[str, Any]:
         "hazards": "pier across the way + fence",
         "detour": [[w.x_m, w.y_m] for w in rerouted.waypoints],
     }
-    for b in BACKENDS:
+    for b in (*BACKENDS, RTI_QRQP):
         row: dict[str, Any] = {}
         for key, case, hz in cases:
-            lt = timed_loop(case, b, hz)
+            if b == RTI_QRQP:
+                lt = timed_loop(case, "rti", hz, rti_qp="qrqp")
+            else:
+                lt = timed_loop(case, b, hz)
             st = _stats(lt.solve_ms[1:], lt.iterations[1:])
             st["ipopt_fallbacks"] = lt.ipopt_fallbacks
+            if b == "rti":
+                st["qrqp_fallbacks"] = lt.qrqp_fallbacks
             row[key] = st
         row["median_ratio"] = round(row["with"]["median_ms"] / row["without"]["median_ms"], 2)
         row["median_ratio_through"] = round(
@@ -362,18 +380,21 @@ def run_bench(args: argparse.Namespace) -> int:
         acados_stack["prepare_ms"] = _stats(lt.prepare_ms, [])
         acados_stack["feedback_c_ms"] = _stats(acados.feedback_c_ms, [])
         acados_stack["prepare_c_ms"] = _stats(acados.prepare_c_ms, [])
+    loops[RTI_QRQP] = timed_loop(sc, "rti", rti_qp="qrqp")
     ipopt_solver = MpcSolver.load(sc.profile)
     seed_ms, seed_it = seed_style_times(loops["ipopt"].problems, ipopt_solver)
     stacks = {"seed_style": _stats(seed_ms, seed_it)}
     warm_ms, warm_it = interpreted_warm_times(loops["ipopt"].ipopt_calls, ipopt_solver)
     stacks["interpreted_warm"] = _stats(warm_ms, warm_it)
-    names = {"ipopt": "generated", "sqp": "sqp", "rti": "rti"}
+    names = {"ipopt": "generated", "sqp": "sqp", "rti": "rti", RTI_QRQP: RTI_QRQP}
     for b, lt in loops.items():
         st = _stats(lt.solve_ms, lt.iterations)
         st["first_step_ms"] = round(lt.solve_ms[0], 3)  # always a cold Ipopt start
         st["ipopt_fallbacks"] = lt.ipopt_fallbacks
-        if b == "rti":
+        if b in ("rti", RTI_QRQP):
             st["prepare_ms"] = _stats(lt.prepare_ms, [])
+        if b == "rti":
+            st["qrqp_fallbacks"] = lt.qrqp_fallbacks
         stacks[names[b]] = st
     if acados_stack:
         stacks["acados_rti"] = acados_stack
@@ -439,7 +460,7 @@ def run_bench(args: argparse.Namespace) -> int:
     out["hazard_case"] = hazard_case(sc)
     print("solve ms without / with the hazard half-planes in use (median, p99; rerouted")
     print("route), and with them on the route straight through the pier:")
-    for b in BACKENDS:
+    for b in (*BACKENDS, RTI_QRQP):
         r = out["hazard_case"][b]
         wo, wi, th = r["without"], r["with"], r["through"]
         print(

@@ -44,6 +44,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
+from seadrone.design import rti_riccati as rr
 from seadrone.design.c_source import fill, splice
 from seadrone.design.ocp import OcpConfig, ParameterLayout, build_gauss_newton, load_config
 from seadrone.firmware_bridge.vessel.settings import write_text_atomic
@@ -192,7 +193,7 @@ def _span(block: tuple[int, int]) -> tuple[int, int]:
 
 def build_functions(
     cfg: OcpConfig,
-) -> tuple[FastProblem, ca.Function, ca.Function, list[QpVariant]]:
+) -> tuple[FastProblem, ca.Function, ca.Function, list[QpVariant], rr.Structure]:
     fp = build_fast_problem(cfg)
     nlp = fp.nlp
     sqp = ca.nlpsol("mpc_sqp", "sqpmethod", nlp, sqp_options(cfg, fp))
@@ -205,7 +206,7 @@ def build_functions(
         "rti_data", [w, p], [H, grad, Jg, nlp["g"]], ["w", "p"], ["h", "grad", "jac_g", "g"]
     )
     variants = qp_variants(cfg, H.sparsity(), Jg.sparsity())
-    return fp, sqp, data, variants
+    return fp, sqp, data, variants, rr.structure(cfg, H, Jg)
 
 
 HOOKS = """
@@ -294,6 +295,16 @@ static double seadrone_qp_violation(const double* jac_g, const double* lba, cons
   return viol;
 }
 
+@RICCATI@
+int seadrone_rti_ipm(const double* h, const double* grad, const double* jac_g, const double* lba,
+                     const double* uba, const double* lbx, const double* ubx, double* dw,
+                     double* cost, double* lam_a, double* lam_x, double* violation) {
+  int rc = ric_ipm(h, grad, jac_g, lba, uba, lbx, ubx, dw, cost, lam_a, lam_x);
+  *violation = seadrone_qp_violation(jac_g, lba, uba, lbx, ubx, dw);
+  return rc;
+}
+int seadrone_rti_ipm_iterations(void) { return ric_iterations; }
+
 int seadrone_rti_qp(int slots, int halfplanes, const double* h, const double* grad,
                     const double* jac_g, const double* lba, const double* uba, const double* lbx,
                     const double* ubx, const double* dw0, const double* lam_x0,
@@ -351,6 +362,10 @@ HEADER = """/* SeaDrone MPC fast solver API (SQP and real-time iteration), from 
  * (what is left out must be inert: slack fixed at zero, row unbounded); returns qrqp's
  * code (0 solved) and, in *violation, the answer's largest violation of the full QP's
  * constraints (NaN if it is not finite).
+ * seadrone_rti_ipm: the same QP by the structured interior-point method
+ * (design/rti_riccati.py); inert slots and half-planes are found from the bounds. Returns
+ * 0 converged, 1 not within its iteration cap, -3 a bound structure it does not take,
+ * -4 numerical failure; then use seadrone_rti_qp.
  */
 #define SEADRONE_SQP_NNZ_H @NNZ_H@
 #define SEADRONE_SQP_NNZ_J @NNZ_J@
@@ -368,6 +383,10 @@ int seadrone_rti_qp(int slots, int halfplanes, const double* h, const double* gr
                     const double* ubx, const double* dw0, const double* lam_x0,
                     const double* lam_a0, double* dw, double* cost, double* lam_a, double* lam_x,
                     double* violation);
+int seadrone_rti_ipm(const double* h, const double* grad, const double* jac_g, const double* lba,
+                     const double* uba, const double* lbx, const double* ubx, double* dw,
+                     double* cost, double* lam_a, double* lam_x, double* violation);
+int seadrone_rti_ipm_iterations(void);
 int seadrone_rti_nnz_h(void);
 int seadrone_rti_nnz_jac_g(void);
 int seadrone_rti_max_slots(void);
@@ -419,7 +438,7 @@ def _splice_hooks(src: str, cfg: OcpConfig) -> str:
 def generate_fast(out_dir: Path = GENERATED_DIR, cfg: OcpConfig | None = None) -> dict[str, Any]:
     """Write ``seadrone_sqp.c`` and ``.h``; return the manifest section describing them."""
     cfg = cfg or load_config()
-    fp, sqp, data, variants = build_functions(cfg)
+    fp, sqp, data, variants, structure = build_functions(cfg)
     functions = [sqp, data] + [v.solver for v in variants]
     with tempfile.TemporaryDirectory() as tmp:
         cwd = Path.cwd()
@@ -450,6 +469,7 @@ def generate_fast(out_dir: Path = GENERATED_DIR, cfg: OcpConfig | None = None) -
         MAX_SLOTS=cfg.obstacle_slots,
         VARIANT_TABLES=tables,
         VARIANT_ROWS=rows,
+        RICCATI=rr.c_source(structure, cfg.steps),
     )
     # The id covers everything but itself: CasADi's code, the hooks, the API and its tables.
     body_id = hashlib.sha256((src + api).encode()).hexdigest()[:16]

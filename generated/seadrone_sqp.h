@@ -9,6 +9,10 @@
  * (what is left out must be inert: slack fixed at zero, row unbounded); returns qrqp's
  * code (0 solved) and, in *violation, the answer's largest violation of the full QP's
  * constraints (NaN if it is not finite).
+ * seadrone_rti_ipm: the same QP by the structured interior-point method
+ * (design/rti_riccati.py); inert slots and half-planes are found from the bounds. Returns
+ * 0 converged, 1 not within its iteration cap, -3 a bound structure it does not take,
+ * -4 numerical failure; then use seadrone_rti_qp.
  */
 #define SEADRONE_SQP_NNZ_H 362
 #define SEADRONE_SQP_NNZ_J 1366
@@ -26,6 +30,10 @@ int seadrone_rti_qp(int slots, int halfplanes, const double* h, const double* gr
                     const double* ubx, const double* dw0, const double* lam_x0,
                     const double* lam_a0, double* dw, double* cost, double* lam_a, double* lam_x,
                     double* violation);
+int seadrone_rti_ipm(const double* h, const double* grad, const double* jac_g, const double* lba,
+                     const double* uba, const double* lbx, const double* ubx, double* dw,
+                     double* cost, double* lam_a, double* lam_x, double* violation);
+int seadrone_rti_ipm_iterations(void);
 int seadrone_rti_nnz_h(void);
 int seadrone_rti_nnz_jac_g(void);
 int seadrone_rti_max_slots(void);

@@ -8,8 +8,10 @@ Two ways to use the same OCP as the Ipopt solver, both warm-started from the pre
 * ``rti``  real-time iteration: after a step has been sent, :meth:`prepare` linearises the
   OCP at the shifted plan (Gauss-Newton Hessian, gradient, constraint Jacobian, with the
   parameters predicted one period ahead); when the next state arrives, :meth:`feedback`
-  only puts it into the initial-state rows and solves one QP, with only the obstacle slots
-  in use in it. The feedback delay is that QP.
+  only puts it into the initial-state rows and solves one QP: the structured interior
+  point (``design/rti_riccati.py``: a Riccati recursion over the stages, inert slots and
+  half-planes skipped), or qrqp with only the obstacle slots in use when that does not
+  converge. The feedback delay is that QP.
 
 The library works in scaled variables (``w = scale * w_fast``, ``fast_solver.variable_scale``
 in the manifest: thrusts divided by the cost's thrust scale); this module scales in and out,
@@ -82,6 +84,12 @@ class FastSolver:
     _scale: np.ndarray = field(default_factory=lambda: np.ones(0))
     _inv_scale: np.ndarray = field(default_factory=lambda: np.ones(0))
     _buf: _Buffers | None = None
+    #: "ipm": the structured interior point first, qrqp when it does not converge; "qrqp":
+    #: qrqp only (the solver before the interior point: `seadrone bench` compares them).
+    rti_qp: str = "ipm"
+    last_qp_method: str = ""  # "ipm" (the structured interior point) or "qrqp" (its fallback)
+    last_qp_iterations: int = 0  # the interior point's, of the last feedback
+    qrqp_fallbacks: int = 0  # feedbacks the interior point handed to qrqp, since load
 
     @classmethod
     def load(cls, manifest: Manifest, library: Path) -> FastSolver:
@@ -155,7 +163,12 @@ class FastSolver:
         self._dyn_tail = slice(dyn.start + 6, dyn.stop)
         # Resolve every entry point now: cffi binds them on first use, and the first control
         # step should not pay for that.
-        for name in ("seadrone_sqp_solve", "seadrone_rti_prepare", "seadrone_rti_qp"):
+        for name in (
+            "seadrone_sqp_solve",
+            "seadrone_rti_prepare",
+            "seadrone_rti_ipm",
+            "seadrone_rti_qp",
+        ):
             getattr(lib, name)
 
     def warm_up(
@@ -167,8 +180,8 @@ class FastSolver:
         lbg: np.ndarray,
         ubg: np.ndarray,
     ) -> None:
-        """Run every entry point once (one SQP iteration, a preparation, the full QP) and
-        forget the answers: see ``MpcSolver``'s load."""
+        """Run every entry point once (one SQP iteration, a preparation, both QP solvers)
+        and forget the answers: see ``MpcSolver``'s load."""
         max_iter, self.sqp_max_iter = self.sqp_max_iter, 1
         try:
             self.sqp(p, guess, lbw, ubw, lbg, ubg)
@@ -176,7 +189,9 @@ class FastSolver:
             self.sqp_max_iter = max_iter
         self.prepare(p, guess)
         self.feedback(guess.w[:6], lbw, ubw, lbg, ubg)
+        self._qrqp(None, True)  # the QP fallback too, on the data feedback left
         self.forget()
+        self.qrqp_fallbacks = 0
 
     def _ptr(self, a: np.ndarray) -> Any:
         return self.ffi.cast("double *", self.ffi.from_buffer(a))
@@ -285,7 +300,7 @@ class FastSolver:
             return self._unanswered(f"rti linearisation point has dynamics defect {lin.defect:.2f}")
         b = self._buf
         assert b is not None
-        a, q = b.arrays, b.ptrs
+        a = b.arrays
         inv = self._inv_scale
         # Infinite bounds stay infinite through the subtraction (inf - finite = inf).
         lba, uba, lbx, ubx = a["lba"], a["uba"], a["lbx"], a["ubx"]
@@ -296,25 +311,12 @@ class FastSolver:
         lbx -= lin.w
         np.multiply(ubw, inv, out=ubx)
         ubx -= lin.w
-        rc = self.lib.seadrone_rti_qp(
-            self.manifest.slots if slots is None else slots,
-            1 if halfplanes else 0,
-            q["h"],
-            q["grad"],
-            q["jac"],
-            q["lba"],
-            q["uba"],
-            q["lbx"],
-            q["ubx"],
-            q["dw0"],
-            q["lin_lam_w"],
-            q["lin_lam_g"],
-            q["dw"],
-            q["cost"],
-            q["lam_a"],
-            q["lam_x"],
-            q["violation"],
-        )
+        if self.rti_qp == "qrqp":
+            self.last_qp_iterations = 0
+            self.last_qp_method = "qrqp"
+            rc = self._qrqp(slots, halfplanes)
+        else:
+            rc = self._ipm_or_qrqp(slots, halfplanes)
         w = np.add(lin.w, a["dw"], out=self._out_w)
         w *= self._scale
         lam_w = np.multiply(a["lam_x"], inv, out=self._out_lam_w)
@@ -326,9 +328,73 @@ class FastSolver:
             reason = f"rti qp error {rc}"
         elif not math.isfinite(viol):
             reason = "rti qp returned non-finite values"
-        elif viol > FEASIBILITY_TOL * max(1.0, float(np.abs(a["dw"]).max())):
+        elif not self._feasible(viol, a["dw"]):
             reason = f"rti qp not solved (violation {viol:.2e})"
         return FastAnswer(not reason, w, lam_w, lam_g, 1, reason)
+
+    @staticmethod
+    def _feasible(violation: float, dw: np.ndarray) -> bool:
+        return math.isfinite(violation) and violation <= FEASIBILITY_TOL * max(
+            1.0, float(np.abs(dw).max())
+        )
+
+    def _ipm_or_qrqp(self, slots: int | None, halfplanes: bool) -> int:
+        b = self._buf
+        assert b is not None
+        a, q = b.arrays, b.ptrs
+        rc = int(
+            self.lib.seadrone_rti_ipm(
+                q["h"],
+                q["grad"],
+                q["jac"],
+                q["lba"],
+                q["uba"],
+                q["lbx"],
+                q["ubx"],
+                q["dw"],
+                q["cost"],
+                q["lam_a"],
+                q["lam_x"],
+                q["violation"],
+            )
+        )
+        self.last_qp_iterations = int(self.lib.seadrone_rti_ipm_iterations())
+        self.last_qp_method = "ipm"
+        if rc != 0 or not self._feasible(float(a["violation"][0]), a["dw"]):
+            # The structured interior point did not converge (or met a structure it does
+            # not take): the general sparse active-set QP of the same problem answers.
+            rc = self._qrqp(slots, halfplanes)
+            self.last_qp_method = "qrqp"
+            self.qrqp_fallbacks += 1
+        return rc
+
+    def _qrqp(self, slots: int | None, halfplanes: bool) -> int:
+        """qrqp on the QP in the buffers, warm-started from the linearisation's multipliers,
+        with only the first ``slots`` obstacle slots (and the half-planes if ``halfplanes``)."""
+        b = self._buf
+        assert b is not None
+        q = b.ptrs
+        return int(
+            self.lib.seadrone_rti_qp(
+                self.manifest.slots if slots is None else slots,
+                1 if halfplanes else 0,
+                q["h"],
+                q["grad"],
+                q["jac"],
+                q["lba"],
+                q["uba"],
+                q["lbx"],
+                q["ubx"],
+                q["dw0"],
+                q["lin_lam_w"],
+                q["lin_lam_g"],
+                q["dw"],
+                q["cost"],
+                q["lam_a"],
+                q["lam_x"],
+                q["violation"],
+            )
+        )
 
     def _unanswered(self, reason: str) -> FastAnswer:
         n_w, n_g = self.manifest.dim("n_w"), self.manifest.dim("n_g")

@@ -1,6 +1,6 @@
 """The fast solver's design stage: its scaled NLP is the OCP itself, its Hessian is the exact
-one shifted by the configured regularisation, and every RTI QP variant is the full QP with
-the inert slots taken out."""
+one shifted by the configured regularisation, every RTI QP variant is the full QP with
+the inert slots taken out, and the structured RTI QP solver knows where every term is."""
 
 from __future__ import annotations
 
@@ -15,6 +15,7 @@ from seadrone.design.codegen_fast import (
     variable_scale,
 )
 from seadrone.design.ocp import build_nlp, load_config
+from seadrone.design.rti_riccati import structure
 
 
 @pytest.fixture(scope="module")
@@ -105,3 +106,36 @@ def test_each_rti_qp_variant_keeps_the_first_slots_and_drops_the_rest(cfg, fast)
         sub_j = np.array(ca.DM(v.solver.sparsity_in(2), j_vals[v.jac_nz]))
         np.testing.assert_array_equal(sub_h, H[np.ix_(v.w_index, v.w_index)])
         np.testing.assert_array_equal(sub_j, J[np.ix_(v.g_index, v.w_index)])
+
+
+def _rti_qp_matrices(fast):
+    w = fast.nlp["x"]
+    jr = ca.jacobian(fast.residuals, w)
+    return 2 * ca.mtimes(jr.T, jr), ca.jacobian(fast.nlp["g"], w)
+
+
+def test_the_rti_structure_finds_every_nonzero_at_its_stage(cfg, fast):
+    """The structured QP solver's tables: thrusts couple only with their neighbours, every
+    node's rows act on its own position and slack, and each dynamics row block is
+    x_{k+1} - A_k x_k - B_k u_k."""
+    h, jac = _rti_qp_matrices(fast)
+    st = structure(cfg, h, jac)
+    n, k = cfg.steps, cfg.obstacle_slots
+    assert st.positions == [0, 1]  # x, y of the node
+    assert st.groups == k + 1 and st.rows_per_group == cfg.halfplanes
+    assert all(v == -1 for row in st.h_up[0] for v in row)  # u_{-1} is a parameter
+    assert all(v >= 0 for k_ in range(1, n) for v in (st.h_up[k_][0][0], st.h_up[k_][1][1]))
+    assert st.g_nrows == [[1] * k + [cfg.halfplanes]] * n
+
+
+def test_the_rti_structure_refuses_a_term_outside_the_stages(cfg, fast):
+    """A Hessian coupling across non-neighbouring stages (here x_0 with x_N) has no place in
+    the Riccati recursion: code generation fails instead of dropping it."""
+    h, jac = _rti_qp_matrices(fast)
+    w = fast.nlp["x"]
+    n_x_all = 6 * (cfg.steps + 1)
+    extra = ca.SX.zeros(h.shape)
+    extra[0, n_x_all - 6] = w[0] * w[n_x_all - 6]
+    extra[n_x_all - 6, 0] = w[0] * w[n_x_all - 6]
+    with pytest.raises(RuntimeError, match="outside the stage structure"):
+        structure(cfg, h + extra, jac)

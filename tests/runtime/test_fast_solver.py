@@ -88,43 +88,85 @@ def test_the_ipopt_solution_is_a_fixed_point_of_the_real_time_iteration(ipopt, r
     np.testing.assert_allclose(U_rti, U_ip, atol=0.5)  # newtons out of hundreds
 
 
+def _qrqp_answer(rti, slots: int, halfplanes: bool):
+    """qrqp on the QP the last feedback left in the buffers (scaled variables)."""
+    a = rti.fast._buf.arrays
+    assert rti.fast._qrqp(slots, halfplanes) == 0
+    assert a["violation"][0] <= 1e-9
+    return a["dw"].copy(), a["lam_x"].copy(), a["lam_a"].copy()
+
+
+def _prepared_feedback(rti, state):
+    rti.prepare_next(0.1)
+    fb = rti.fast.feedback(state, rti._lbw, rti._ubw, rti._lbg, rti._ubg)
+    assert fb.ok, fb.reason
+    a = rti.fast._buf.arrays
+    return a["dw"].copy(), a["lam_x"].copy(), a["lam_a"].copy()
+
+
 def test_the_rti_qp_with_only_the_slots_in_use_is_the_full_qp(ipopt, rti):
-    """One obstacle of five slots: the QP without the four inert slots (what feedback solves)
-    gives the full QP's answer, and multipliers that satisfy the full QP's stationarity."""
+    """One obstacle of five slots: qrqp on the QP without the four inert slots (the fallback
+    QP) gives the full QP's answer, and multipliers that satisfy the full QP's stationarity."""
     state, ref, obs, _ = solved_reference(ipopt)
     rti.reset()
     rti.solve(state, ref, obs, previous_thrust=(80.0, 90.0))  # cold: Ipopt
     assert rti._active_slots == 1 < rti.slots
-    answers = []
-    for slots in (1, rti.slots):
-        rti.prepare_next(0.1)
-        fb = rti.fast.feedback(state, rti._lbw, rti._ubw, rti._lbg, rti._ubg, slots)
-        assert fb.ok, fb.reason
-        answers.append((fb.w.copy(), fb.lam_w.copy(), fb.lam_g.copy()))
-    (w1, lw1, lg1), (w5, lw5, lg5) = answers
+    _prepared_feedback(rti, state)
+    (w1, lw1, lg1), (w5, lw5, lg5) = (_qrqp_answer(rti, s, True) for s in (1, rti.slots))
     np.testing.assert_allclose(w1, w5, rtol=1e-7, atol=1e-7)
     np.testing.assert_allclose(lg1, lg5, rtol=1e-6, atol=1e-6)
     np.testing.assert_allclose(lw1, lw5, rtol=1e-6, atol=1e-6)
 
 
 def test_the_rti_qp_without_the_inert_halfplanes_is_the_full_qp(ipopt, rti):
-    """No hazard half-plane in use: the QP that leaves them all out (what feedback solves
-    then) gives the full QP's answer, with their slacks' bound multipliers filled in so the
-    full QP's stationarity holds."""
+    """No hazard half-plane in use: qrqp on the QP that leaves them all out gives the full
+    QP's answer, with their slacks' bound multipliers filled in so the full QP's
+    stationarity holds."""
     state, ref, obs, _ = solved_reference(ipopt)
     rti.reset()
     rti.solve(state, ref, obs, previous_thrust=(80.0, 90.0))  # cold: Ipopt
     assert not rti._halfplanes_in_use
-    answers = []
-    for with_rows in (False, True):
-        rti.prepare_next(0.1)
-        fb = rti.fast.feedback(state, rti._lbw, rti._ubw, rti._lbg, rti._ubg, 1, with_rows)
-        assert fb.ok, fb.reason
-        answers.append((fb.w.copy(), fb.lam_w.copy(), fb.lam_g.copy()))
-    (w0, lw0, lg0), (w1, lw1, lg1) = answers
+    _prepared_feedback(rti, state)
+    (w0, lw0, lg0), (w1, lw1, lg1) = (_qrqp_answer(rti, 1, h) for h in (False, True))
     np.testing.assert_allclose(w0, w1, rtol=1e-7, atol=1e-7)
     np.testing.assert_allclose(lg0, lg1, rtol=1e-6, atol=1e-6)
     np.testing.assert_allclose(lw0, lw1, rtol=1e-6, atol=1e-6)
+
+
+def _wall_halfplanes(rti, w_ipopt):
+    """Half-planes that bite: at nodes 10-20 the boat's centre kept 0.5 m short of where
+    Ipopt's plan (without them) puts it, along its way; the other rows inert."""
+    X = rti._split(w_ipopt)[0]
+    hp = np.tile(np.array([0.0, 0.0, -1.0]), (rti.steps, rti.halfplanes, 1))
+    for k in range(10, rti.steps + 1):
+        d = X[k, :2] - X[k - 1, :2]
+        n = -d / np.linalg.norm(d)  # facing back along the way
+        hp[k - 1, 0] = [n[0], n[1], float(n @ X[k, :2]) + 0.5]
+    return hp
+
+
+@pytest.mark.parametrize("with_hazards", [False, True], ids=["slot", "slot+halfplanes"])
+def test_the_structured_interior_point_gives_the_active_set_answer(ipopt, rti, with_hazards):
+    """What feedback solves first (the Riccati interior point, design/rti_riccati.py) is
+    qrqp's answer on the full QP, multipliers included, with an obstacle slot in use and with
+    hazard half-planes active at half the nodes."""
+    state, ref, obs, w_ipopt = solved_reference(ipopt)
+    hp = _wall_halfplanes(rti, w_ipopt) if with_hazards else None
+    rti.reset()
+    rti.solve(state, ref, obs, previous_thrust=(80.0, 90.0), halfplanes=hp)  # cold: Ipopt
+    assert rti._halfplanes_in_use == with_hazards
+    w, lw, lg = _prepared_feedback(rti, state)
+    assert rti.fast.last_qp_method == "ipm"
+    assert 1 <= rti.fast.last_qp_iterations < 40
+    a = rti.fast._buf.arrays
+    if with_hazards:  # the rows bite: some are active, so this is not the free QP
+        rows = rti.manifest.block("constraints", "halfplanes")
+        assert np.count_nonzero(np.abs(lg[rows]) > 1e-3) >= 3
+    w_ref, lw_ref, lg_ref = _qrqp_answer(rti, rti.slots, True)
+    np.testing.assert_allclose(w, w_ref, rtol=0, atol=1e-6)
+    np.testing.assert_allclose(lg, lg_ref, rtol=1e-4, atol=1e-3)
+    np.testing.assert_allclose(lw, lw_ref, rtol=1e-4, atol=1e-3)
+    assert a["violation"][0] <= 1e-8
 
 
 @pytest.mark.slow
