@@ -20,6 +20,7 @@ from seadrone.runtime.control.hazard_files import (
     hazard_map,
     load_geojson,
 )
+from seadrone.runtime.control.route import hazard_conflict
 from seadrone.runtime.evaluation.scenario import load_scenario
 from seadrone.runtime.service.world import load_hazard_file
 
@@ -355,3 +356,11 @@ def test_every_world_scenario_loads_with_its_map_and_a_clear_route(path):
     assert s.hazards.keep_out and s.hazard_features
     # Every charted feature is named after its file (GeoJSON) or its [[hazards]] table.
     assert all(": " in n for n in s.hazards.names)
+
+
+def test_the_harbour_route_through_pier_a_is_rerouted_round_its_head_at_load():
+    s = load_scenario(WORLD / "harbour_reroute.toml")
+    *detour, goal = s.waypoints
+    assert (goal.x_m, goal.y_m) == (-10.0, 50.0) and detour
+    assert all(w.x_m > 5.0 for w in detour)  # east of the pier head (x = 5)
+    assert hazard_conflict(s.route, s.hazards, s.profile.hull_radius_m) is None
