@@ -98,10 +98,23 @@ def _run_key(item: pytest.Item) -> str:
     return "-".join(names)
 
 
+def _closed_loop_group(item: pytest.Item) -> str:
+    """Tests reading tests/runtime/conftest.py's shared runs: one group per scenario file
+    (its runs on every profile and backend), so that a run is simulated once."""
+    params = getattr(getattr(item, "callspec", None), "params", {})
+    if "path" in params:
+        return f"closed-loop|{Path(params['path']).stem}"
+    if "name" in params:
+        return f"closed-loop|{params['name']}"
+    return f"closed-loop|{_run_key(item).split('-')[0]}"
+
+
 def _group(item: pytest.Item) -> str | None:
     module = item.nodeid.split("::")[0]
     if module in REALTIME_MODULES:
         return "realtime"
+    if "closed_loop" in getattr(item, "fixturenames", ()):
+        return _closed_loop_group(item)
     if _uses_a_module_fixture(item):
         return f"{module}|{_run_key(item)}"
     return next((g for p, g in SHARED_RUN_TESTS.items() if item.nodeid.startswith(p)), None)

@@ -34,6 +34,7 @@ from seadrone.runtime.evaluation.hil import (
     runtime_config_for_scenario,
     world_from_scenario,
 )
+from seadrone.runtime.evaluation.lockstep import LockstepRig, rig_for_scenario
 from seadrone.runtime.evaluation.scenario import load_scenario
 from tests.firmware_bridge.conftest import mavutil_v2  # noqa: F401  (a fixture)
 
@@ -255,3 +256,25 @@ def rig(tmp_path: Path) -> Iterator[Callable[..., Rig]]:
         with contextlib.suppress(Exception):
             r.stop()
         r.stub.stop()
+
+
+@pytest.fixture
+def driving_rig(tmp_path: Path) -> Iterator[Callable[..., LockstepRig]]:
+    """``driving_rig(settle_s=0.0, **rig_options)``: the long run in lockstep with seed 7,
+    started and driving (asserted), ``settle_s`` more of simulated time; stopped after the test.
+    ``rig_options`` go to ``rig_for_scenario`` (e.g. ``safety_overrides``)."""
+    rigs: list[LockstepRig] = []
+
+    def start(settle_s: float = 0.0, **rig_options: Any) -> LockstepRig:
+        path = tmp_path / f"long_run_{len(rigs)}.toml"
+        path.write_text(LONG_RUN_SCENARIO)
+        r = rig_for_scenario(load_scenario(path), seed=7, **rig_options)
+        rigs.append(r.start())
+        assert r.run_until(r.driving, 30.0), "the runtime never drove the boat"
+        if settle_s > 0.0:
+            r.run_for(settle_s)
+        return r
+
+    yield start
+    for r in rigs:
+        r.stop()

@@ -62,17 +62,20 @@ def crossing_run(tmp_path_factory):
     return run_hil(load_scenario(path), options)
 
 
-def test_loop_current_estimate_converges_to_the_stubs_current(crossing_run):
-    current = crossing_run.summary["current"]
+# The checks, shared with the lockstep run of the same scenario (test_lockstep_current.py).
+
+
+def check_current_estimate(run) -> None:
+    current = run.summary["current"]
     assert current["estimated"] and current["valid"], current
     error_m_s = math.dist(current["enu_m_s"], (CURRENT_M_S, 0.0))
     assert error_m_s <= 0.05, current
 
 
-def test_cross_current_leaves_no_standing_cross_track_error(crossing_run):
+def check_no_standing_cross_track_error(run) -> None:
     # The leg is x = 0 (north); the current pushes east. Once the estimate is valid (after
     # 10 s at the earliest) the boat holds the line: score the second half of the leg.
-    xy = np.array([s[:2] for s in crossing_run.history.states])
+    xy = np.array([s[:2] for s in run.history.states])
     leg = (xy[:, 1] >= LEG_END_Y_M / 2.0) & (xy[:, 1] <= LEG_END_Y_M - 15.0)
     assert leg.sum() > 200, "the boat never flew the second half of the leg"
     cross_track_m = np.abs(xy[leg, 0])
@@ -80,12 +83,24 @@ def test_cross_current_leaves_no_standing_cross_track_error(crossing_run):
     assert float(np.max(cross_track_m)) <= 1.5, float(np.max(cross_track_m))
 
 
-def test_boat_holds_station_at_the_goal_bow_into_the_current(crossing_run):
+def check_station_at_the_goal(run) -> None:
     # Holding a point in a current means making way through the water: the boat stays on the
     # goal. (`reached` also asks for rest, <= 1 deg/s of yaw rate, which the noise-driven thrust
     # corrections of station keeping in a current exceed: README, HIL.)
-    t = np.array(crossing_run.history.t_s)
-    xy = np.array([s[:2] for s in crossing_run.history.states])
+    t = np.array(run.history.t_s)
+    xy = np.array([s[:2] for s in run.history.states])
     last = t >= t[-1] - STATION_KEEPING_S
     off_goal_m = np.hypot(xy[last, 0] - GOAL_XY_M[0], xy[last, 1] - GOAL_XY_M[1])
     assert float(np.max(off_goal_m)) <= 0.5, float(np.max(off_goal_m))
+
+
+def test_loop_current_estimate_converges_to_the_stubs_current(crossing_run):
+    check_current_estimate(crossing_run)
+
+
+def test_cross_current_leaves_no_standing_cross_track_error(crossing_run):
+    check_no_standing_cross_track_error(crossing_run)
+
+
+def test_boat_holds_station_at_the_goal_bow_into_the_current(crossing_run):
+    check_station_at_the_goal(crossing_run)

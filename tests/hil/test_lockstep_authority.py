@@ -8,7 +8,6 @@ from __future__ import annotations
 import pytest
 
 from seadrone.firmware_bridge.mavlink.codec import Codec, mavlink2
-from seadrone.runtime.evaluation.lockstep import rig_for_scenario
 from seadrone.runtime.evaluation.scenario import load_scenario
 from seadrone.runtime.service.session import PARAM_CHECK_PERIOD_S
 
@@ -16,15 +15,8 @@ from .conftest import LONG_RUN_SCENARIO
 
 
 @pytest.fixture
-def rig(tmp_path):
-    path = tmp_path / "long_run.toml"
-    path.write_text(LONG_RUN_SCENARIO)
-    r = rig_for_scenario(load_scenario(path), seed=7)
-    r.start()
-    assert r.run_until(r.driving, 30.0), "the runtime never drove the boat"
-    r.run_for(1.0)
-    yield r
-    r.stop()
+def rig(driving_rig):
+    return driving_rig(settle_s=1.0)
 
 
 def _neutral(rig, o) -> bool:

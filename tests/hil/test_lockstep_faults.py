@@ -11,30 +11,14 @@ from __future__ import annotations
 import pytest
 
 from seadrone.firmware_bridge.mavlink.ardupilot import RoverMode
-from seadrone.runtime.evaluation.lockstep import LockstepRig, rig_for_scenario
-from seadrone.runtime.evaluation.scenario import load_scenario
-
-from .conftest import LONG_RUN_SCENARIO
 
 #: The design's limit from telemetry stopping to neutral on the wire.
 STALE_TO_NEUTRAL_S = 0.5
 
 
 @pytest.fixture
-def lockstep_rig(tmp_path):
-    rigs: list[LockstepRig] = []
-
-    def start(**safety) -> LockstepRig:
-        path = tmp_path / "long_run.toml"
-        path.write_text(LONG_RUN_SCENARIO)
-        r = rig_for_scenario(load_scenario(path), seed=7, safety_overrides=safety)
-        rigs.append(r.start())
-        assert r.run_until(r.driving, 30.0), "the runtime never drove the boat"
-        return r
-
-    yield start
-    for r in rigs:
-        r.stop()
+def lockstep_rig(driving_rig):
+    return lambda **safety: driving_rig(safety_overrides=safety)
 
 
 def _neutral(o, n: int) -> bool:

@@ -15,10 +15,7 @@ import time
 import numpy as np
 import pytest
 
-from seadrone.runtime.evaluation.lockstep import LockstepRig, rig_for_scenario
-from seadrone.runtime.evaluation.scenario import load_scenario
-
-from .conftest import LONG_RUN_SCENARIO
+from seadrone.runtime.evaluation.lockstep import LockstepRig
 
 PERIOD_S = 0.1
 HORIZON_S = 1.0
@@ -27,15 +24,8 @@ MAX_GAP_S = 0.15
 
 
 @pytest.fixture
-def rig(tmp_path):
-    path = tmp_path / "long_run.toml"
-    path.write_text(LONG_RUN_SCENARIO)
-    r = rig_for_scenario(load_scenario(path), seed=7)
-    r.start()
-    assert r.run_until(r.driving, 30.0), "the runtime never drove the boat"
-    r.run_for(2.0)
-    yield r
-    r.stop()
+def rig(driving_rig):
+    return driving_rig(settle_s=2.0)
 
 
 class _Injected:

@@ -32,16 +32,9 @@ def test_a_scripted_manoeuvre_reaches_the_controller():
     )
 
 
-@pytest.fixture(scope="module")
-def results():
-    cache: dict[str, dict] = {}
-
-    def run(path: Path) -> dict:
-        if path.stem not in cache:
-            cache[path.stem] = simulate_module.simulate(load_scenario(path), backend="sqp").result
-        return cache[path.stem]
-
-    return run
+@pytest.fixture
+def results(closed_loop):
+    return lambda path: closed_loop(path, None, "sqp")  # the twins of shared routes run once
 
 
 def test_the_suite_has_every_encounter_type():

@@ -40,7 +40,7 @@ def test_the_fast_solver_builds_with_a_c_compiler_and_libm_alone(tmp_path):
     subprocess.run(
         [
             "gcc",
-            "-O1",
+            "-O0",  # what is linked is under test, not the code's speed
             "-fPIC",
             "-shared",
             "-w",
@@ -174,13 +174,13 @@ def test_the_structured_interior_point_gives_the_active_set_answer(ipopt, rti, w
 @pytest.mark.parametrize(
     "name", ["no_obstacle_1", "stationary_obstacle_180kg", "moving_obstacle_crossing", "head_on"]
 )
-def test_fast_backends_reach_the_same_outcome_as_ipopt(name, backend):
+def test_fast_backends_reach_the_same_outcome_as_ipopt(closed_loop, name, backend):
     from seadrone.runtime.evaluation.scenario import load_scenario
-    from seadrone.runtime.evaluation.simulate import simulate
 
-    sc = load_scenario(REPO / "scenarios" / "thesis" / f"{name}.toml")
-    ref = simulate(sc, backend="ipopt").result
-    r = simulate(sc, backend=backend).result
+    path = REPO / "scenarios" / "thesis" / f"{name}.toml"
+    sc = load_scenario(path)
+    ref = closed_loop(path, "thesis", "ipopt")  # the Ipopt run test_thesis_scenarios reads
+    r = closed_loop(path, "thesis", backend)
     assert r["solver"] == backend
     assert r["reached"] == ref["reached"] is True
     assert r["collisions"] == ref["collisions"] == 0

@@ -200,6 +200,11 @@ def test_survey_metrics_score_the_legs_against_the_route_and_report_the_cut():
 # --- closed loop ------------------------------------------------------------------------
 
 
+#: The closed loops run the fast library (same OCP, same-step Ipopt fallback; held to Ipopt's
+#: closed loop in test_fast_solver.py): `seadrone bench` path_following has the Ipopt figures.
+BACKEND = "sqp"
+
+
 @pytest.fixture(scope="module")
 def mpc_runs():
     cache: dict = {}
@@ -207,7 +212,7 @@ def mpc_runs():
     def run(name: str):
         if name not in cache:
             sc = load_scenario(PATHS / f"{name}.toml")
-            r = simulate(sc)
+            r = simulate(sc, backend=BACKEND)
             cache[name] = (sc, r, path_following_metrics(sc, r.history))
         return cache[name]
 
@@ -237,7 +242,7 @@ def test_lawnmower_survey_in_a_cross_current_is_held_by_the_current_estimate(mpc
 def test_without_the_estimate_the_current_leaves_a_larger_error(mpc_runs):
     """The estimate is what makes the bound possible: switch it off and the error grows."""
     sc, run, m = mpc_runs("sharp_turn_current")
-    blind = simulate(sc, estimate_current=False)
+    blind = simulate(sc, backend=BACKEND, estimate_current=False)
     m_blind = path_following_metrics(sc, blind.history)
     assert m_blind["mean_cross_track_m"] > 1.5 * m["mean_cross_track_m"]
 

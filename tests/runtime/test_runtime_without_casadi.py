@@ -1,10 +1,15 @@
-"""The runtime in a fresh virtual environment that has no casadi: a regular, non-editable
-install of the runtime dependencies only (as on the Pi, but from the full payload, so that the
-closed loop can be run with ``simulate``), it loads the compiled solver and runs a closed loop.
-The boat's own payload, without the evaluation tools, is tests/deploy's."""
+"""The runtime in a fresh virtual environment that has no casadi: the runtime dependencies only
+and a regular, non-editable install of the project (as on the Pi, but from the full payload,
+so that the closed loop can be run with ``simulate``), it loads the compiled solver and runs a
+closed loop. The boat's own payload, without the evaluation tools, is tests/deploy's.
+
+The dependencies' installed files are linked from this test run's own environment (the same
+versions, nothing else beside them) rather than installed again from the package index: what
+is under test is that nothing of the project needs casadi, not pip."""
 
 from __future__ import annotations
 
+import importlib.metadata
 import json
 import os
 import subprocess
@@ -15,17 +20,41 @@ from pathlib import Path
 import pytest
 
 REPO = Path(__file__).resolve().parents[2]
-#: pyproject.toml's [project] dependencies (shapely: the hazard map and the safe region).
+#: pyproject.toml's [project] dependencies (shapely: the hazard map and the safe region),
+#: then theirs (cffi: pycparser; pymavlink: lxml, fastcrc).
 RUNTIME_DEPS = ["numpy", "cffi", "pymavlink", "pyserial", "pymap3d", "shapely"]
+THEIR_DEPS = ["pycparser", "lxml", "fastcrc"]
+
+
+def link_distributions(names: list[str], site: Path) -> None:
+    """Every top-level entry a distribution installed (packages, modules, ``*.libs``, its
+    ``dist-info``), linked into ``site``."""
+    for name in names:
+        dist = importlib.metadata.distribution(name)
+        for top in {Path(str(f)).parts[0] for f in dist.files or ()}:
+            src = Path(str(dist.locate_file(top)))
+            dst = site / top
+            if src.exists() and not dst.exists() and not top.startswith(".."):
+                dst.symlink_to(src)
 
 
 @pytest.fixture(scope="module")
 def pi_venv(tmp_path_factory):
     root = tmp_path_factory.mktemp("pi-venv")
-    venv.EnvBuilder(with_pip=True).create(root)
+    # No pip of its own (ensurepip is most of a venv's creation time): this environment's pip
+    # installs into it (pip --python).
+    venv.EnvBuilder(with_pip=False).create(root)
     py = root / "bin" / "python"
-    pip = [str(py), "-m", "pip", "install", "-q", "--disable-pip-version-check"]
-    subprocess.run(pip + RUNTIME_DEPS + ["setuptools>=68"], check=True)
+    site = subprocess.run(
+        [str(py), "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"],
+        capture_output=True,
+        text=True,
+        check=True,
+    ).stdout.strip()
+    link_distributions(RUNTIME_DEPS + THEIR_DEPS, Path(site))
+    pip = [sys.executable, "-m", "pip", "--python", str(py), "install", "-q"]
+    pip += ["--disable-pip-version-check"]
+    subprocess.run(pip + ["setuptools>=68"], check=True)
     # Installed from deploy/payload.sh's full payload (the boat's leaves out simulate),
     # unpacked outside the checkout, so setuptools' build/ folder stays out of the repository.
     src = root / "payload"

@@ -1,4 +1,10 @@
-"""Every thesis scenario, closed loop against the truth plant, on both profiles."""
+"""Every thesis scenario, closed loop against the truth plant, on both profiles, on the card's
+own backend (generated Ipopt). The runs are shared with test_fast_solver.py's comparison of
+the fast backends (tests/runtime/conftest.py).
+
+Not ``sqp`` for the WAM-V runs to save time: on no_obstacle_1 with the wamv profile the sqp
+backend stops 0.55 m off the goal facing 108 degrees away from it (measured 2026-12-17), which
+Ipopt does not; the fast backends are held to Ipopt only where they reach the same outcome."""
 
 from __future__ import annotations
 
@@ -6,24 +12,15 @@ from pathlib import Path
 
 import pytest
 
-from seadrone.runtime.evaluation.scenario import load_scenario, with_vessel
-from seadrone.runtime.evaluation.simulate import simulate
+from seadrone.runtime.evaluation.scenario import load_scenario
 
 THESIS = Path(__file__).resolve().parents[2] / "scenarios" / "thesis"
 FILES = sorted(THESIS.glob("*.toml"))
 
 
-@pytest.fixture(scope="module")
-def results():
-    cache: dict = {}
-
-    def run(path: Path, vessel: str):
-        key = (path.stem, vessel)
-        if key not in cache:
-            cache[key] = simulate(with_vessel(load_scenario(path), vessel)).result
-        return cache[key]
-
-    return run
+@pytest.fixture
+def results(closed_loop):
+    return lambda path, vessel: closed_loop(path, vessel, "ipopt")
 
 
 @pytest.mark.slow
