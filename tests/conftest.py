@@ -35,7 +35,6 @@ def thesis_profile():
 #: MAVSDK): one at a time on one worker, so that the other worker's CPU-bound tests are all
 #: they compete with — as when the suite ran on one core.
 REALTIME_MODULES = {
-    "tests/hil/test_current.py",
     "tests/hil/test_doctor.py",
     "tests/hil/test_faults.py",
     "tests/hil/test_hil_colreg.py",
