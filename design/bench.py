@@ -120,16 +120,16 @@ def timed_loop(
     backend: str,
     hazards: HazardMap = NO_HAZARDS,
     solver: MpcSolver | None = None,
-    rti_qp: str = "ipm",
+    rti_qp: str | None = None,
 ) -> LoopTimes:
     """One closed loop on ``backend`` (or on ``solver``, loaded for this scenario), recording
-    each step's time and exact problem. ``rti_qp`` "qrqp" makes RTI solve its QPs with qrqp
-    alone (the solver before the structured interior point, ``FastSolver.rti_qp``)."""
+    each step's time and exact problem. ``rti_qp``: how RTI solves its QPs
+    (``FastSolver.rti_qp``: "qrqp", the runtime's default, or "ipm"); None: the default."""
     cfg = controller_config(sc)
     if solver is None:
         solver = MpcSolver.load(sc.profile, weights=cfg.weights or None, backend=backend)
     fast = getattr(solver, "fast", None)
-    if fast is not None:
+    if fast is not None and rti_qp is not None:
         fast.rti_qp = rti_qp
     ctrl = Controller.for_route(sc.route, sc.profile, solver, cfg, hazards)
     plant = Plant(sc.profile, np.array(sc.start_state), np.array(sc.current_enu_m_s))
@@ -152,7 +152,7 @@ def timed_loop(
         state = plant.step(plan.thrust_n, period)
         if within_goal(sc, state) and ctrl.at_rest(state):
             break
-    if fast is not None and rti_qp == "ipm":
+    if fast is not None:
         out.qrqp_fallbacks = fast.qrqp_fallbacks
     return out
 
@@ -320,9 +320,9 @@ BENCH_HAZARDS = HazardMap(
 )
 
 
-#: The RTI stack with qrqp as its QP solver (what RTI was before the structured interior
-#: point of design/rti_riccati.py), run beside it for the comparison.
-RTI_QRQP = "rti_qrqp"
+#: The RTI stack with the structured interior point of design/rti_riccati.py as its QP
+#: solver (``FastSolver.rti_qp = "ipm"``), run beside the default (qrqp) for the comparison.
+RTI_IPM = "rti_ipm"
 
 
 def hazard_case(sc: Scenario) -> dict[str, Any]:
@@ -344,16 +344,16 @@ def hazard_case(sc: Scenario) -> dict[str, Any]:
         "hazards": "pier across the way + fence",
         "detour": [[w.x_m, w.y_m] for w in rerouted.waypoints],
     }
-    for b in (*BACKENDS, RTI_QRQP):
+    for b in (*BACKENDS, RTI_IPM):
         row: dict[str, Any] = {}
         for key, case, hz in cases:
-            if b == RTI_QRQP:
-                lt = timed_loop(case, "rti", hz, rti_qp="qrqp")
+            if b == RTI_IPM:
+                lt = timed_loop(case, "rti", hz, rti_qp="ipm")
             else:
                 lt = timed_loop(case, b, hz)
             st = _stats(lt.solve_ms[1:], lt.iterations[1:])
             st["ipopt_fallbacks"] = lt.ipopt_fallbacks
-            if b == "rti":
+            if b == RTI_IPM:
                 st["qrqp_fallbacks"] = lt.qrqp_fallbacks
             row[key] = st
         row["median_ratio"] = round(row["with"]["median_ms"] / row["without"]["median_ms"], 2)
@@ -380,20 +380,20 @@ def run_bench(args: argparse.Namespace) -> int:
         acados_stack["prepare_ms"] = _stats(lt.prepare_ms, [])
         acados_stack["feedback_c_ms"] = _stats(acados.feedback_c_ms, [])
         acados_stack["prepare_c_ms"] = _stats(acados.prepare_c_ms, [])
-    loops[RTI_QRQP] = timed_loop(sc, "rti", rti_qp="qrqp")
+    loops[RTI_IPM] = timed_loop(sc, "rti", rti_qp="ipm")
     ipopt_solver = MpcSolver.load(sc.profile)
     seed_ms, seed_it = seed_style_times(loops["ipopt"].problems, ipopt_solver)
     stacks = {"seed_style": _stats(seed_ms, seed_it)}
     warm_ms, warm_it = interpreted_warm_times(loops["ipopt"].ipopt_calls, ipopt_solver)
     stacks["interpreted_warm"] = _stats(warm_ms, warm_it)
-    names = {"ipopt": "generated", "sqp": "sqp", "rti": "rti", RTI_QRQP: RTI_QRQP}
+    names = {"ipopt": "generated", "sqp": "sqp", "rti": "rti", RTI_IPM: RTI_IPM}
     for b, lt in loops.items():
         st = _stats(lt.solve_ms, lt.iterations)
         st["first_step_ms"] = round(lt.solve_ms[0], 3)  # always a cold Ipopt start
         st["ipopt_fallbacks"] = lt.ipopt_fallbacks
-        if b in ("rti", RTI_QRQP):
+        if b in ("rti", RTI_IPM):
             st["prepare_ms"] = _stats(lt.prepare_ms, [])
-        if b == "rti":
+        if b == RTI_IPM:
             st["qrqp_fallbacks"] = lt.qrqp_fallbacks
         stacks[names[b]] = st
     if acados_stack:
@@ -460,7 +460,7 @@ def run_bench(args: argparse.Namespace) -> int:
     out["hazard_case"] = hazard_case(sc)
     print("solve ms without / with the hazard half-planes in use (median, p99; rerouted")
     print("route), and with them on the route straight through the pier:")
-    for b in (*BACKENDS, RTI_QRQP):
+    for b in (*BACKENDS, RTI_IPM):
         r = out["hazard_case"][b]
         wo, wi, th = r["without"], r["with"], r["through"]
         print(

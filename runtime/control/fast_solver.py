@@ -8,10 +8,9 @@ Two ways to use the same OCP as the Ipopt solver, both warm-started from the pre
 * ``rti``  real-time iteration: after a step has been sent, :meth:`prepare` linearises the
   OCP at the shifted plan (Gauss-Newton Hessian, gradient, constraint Jacobian, with the
   parameters predicted one period ahead); when the next state arrives, :meth:`feedback`
-  only puts it into the initial-state rows and solves one QP: the structured interior
-  point (``design/rti_riccati.py``: a Riccati recursion over the stages, inert slots and
-  half-planes skipped), or qrqp with only the obstacle slots in use when that does not
-  converge. The feedback delay is that QP.
+  only puts it into the initial-state rows and solves one QP (qrqp with only the obstacle
+  slots in use; with ``rti_qp = "ipm"`` first the structured interior point of
+  ``design/rti_riccati.py``). The feedback delay is that QP.
 
 The library works in scaled variables (``w = scale * w_fast``, ``fast_solver.variable_scale``
 in the manifest: thrusts divided by the cost's thrust scale); this module scales in and out,
@@ -84,9 +83,12 @@ class FastSolver:
     _scale: np.ndarray = field(default_factory=lambda: np.ones(0))
     _inv_scale: np.ndarray = field(default_factory=lambda: np.ones(0))
     _buf: _Buffers | None = None
-    #: "ipm": the structured interior point first, qrqp when it does not converge; "qrqp":
-    #: qrqp only (the solver before the interior point: `seadrone bench` compares them).
-    rti_qp: str = "ipm"
+    #: "qrqp": qrqp with the obstacle slots in use (the default); "ipm": the structured
+    #: interior point first, qrqp when it does not converge (docs/solver.md: measured, and
+    #: why it is not the default yet: its answers stop ~1e-8 from the QP's vertex, and in
+    #: the pier-across closed loop RTI alone then stalls at the corner, where qrqp's failed
+    #: QPs had handed the steps to Ipopt).
+    rti_qp: str = "qrqp"
     last_qp_method: str = ""  # "ipm" (the structured interior point) or "qrqp" (its fallback)
     last_qp_iterations: int = 0  # the interior point's, of the last feedback
     qrqp_fallbacks: int = 0  # feedbacks the interior point handed to qrqp, since load
@@ -311,7 +313,7 @@ class FastSolver:
         lbx -= lin.w
         np.multiply(ubw, inv, out=ubx)
         ubx -= lin.w
-        if self.rti_qp == "qrqp":
+        if self.rti_qp != "ipm":
             self.last_qp_iterations = 0
             self.last_qp_method = "qrqp"
             rc = self._qrqp(slots, halfplanes)

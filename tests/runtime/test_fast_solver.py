@@ -147,15 +147,19 @@ def _wall_halfplanes(rti, w_ipopt):
 
 @pytest.mark.parametrize("with_hazards", [False, True], ids=["slot", "slot+halfplanes"])
 def test_the_structured_interior_point_gives_the_active_set_answer(ipopt, rti, with_hazards):
-    """What feedback solves first (the Riccati interior point, design/rti_riccati.py) is
-    qrqp's answer on the full QP, multipliers included, with an obstacle slot in use and with
-    hazard half-planes active at half the nodes."""
+    """The Riccati interior point (design/rti_riccati.py; what feedback solves first with
+    rti_qp = "ipm") gives qrqp's answer on the full QP, multipliers included, with an
+    obstacle slot in use and with hazard half-planes active at half the nodes."""
     state, ref, obs, w_ipopt = solved_reference(ipopt)
     hp = _wall_halfplanes(rti, w_ipopt) if with_hazards else None
     rti.reset()
     rti.solve(state, ref, obs, previous_thrust=(80.0, 90.0), halfplanes=hp)  # cold: Ipopt
     assert rti._halfplanes_in_use == with_hazards
-    w, lw, lg = _prepared_feedback(rti, state)
+    rti.fast.rti_qp = "ipm"  # not the runtime's default (docs/solver.md)
+    try:
+        w, lw, lg = _prepared_feedback(rti, state)
+    finally:
+        rti.fast.rti_qp = "qrqp"
     assert rti.fast.last_qp_method == "ipm"
     assert 1 <= rti.fast.last_qp_iterations < 40
     a = rti.fast._buf.arrays
