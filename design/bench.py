@@ -45,6 +45,7 @@ from seadrone.runtime.control.route import within_goal
 from seadrone.runtime.control.solver import MpcSolver
 from seadrone.runtime.control.solver_types import BACKENDS, WarmStart
 from seadrone.runtime.evaluation.baseline import path_following_metrics, simulate_baseline
+from seadrone.runtime.evaluation.results import TrafficFreeTimes
 from seadrone.runtime.evaluation.scenario import ObstacleSpec, Scenario, load_scenario, with_vessel
 from seadrone.runtime.evaluation.simulate import (
     controller_config,
@@ -222,12 +223,19 @@ def closed_loop_comparison(files: list[Path], with_acados: bool = False) -> list
     rows = []
     traffic_free = traffic_free_times()  # the suite's scenarios share routes: one twin each
     built: dict[str, AcadosRti] = {}
+
+    def acados_run(sc: Scenario, twins: TrafficFreeTimes | None) -> Any:
+        solver = acados_solver_for(sc.profile, controller_config(sc).weights, built)
+        return simulate(sc, solver=solver, traffic_free=twins).result
+
+    # time_lost_s of the acados runs against acados' own traffic-free twins (a twin is run
+    # by backend name, and acados is no backend of the runtime)
+    acados_twins = TrafficFreeTimes(lambda twin, _backend: acados_run(twin, None))
     for f in files:
         sc = load_scenario(f)
         results = {b: simulate(sc, backend=b, traffic_free=traffic_free).result for b in BACKENDS}
         if with_acados:
-            solver = acados_solver_for(sc.profile, controller_config(sc).weights, built)
-            results["acados"] = simulate(sc, solver=solver, traffic_free=traffic_free).result
+            results["acados"] = acados_run(sc, acados_twins)
         ref = results["ipopt"]
         row: dict[str, Any] = {"scenario": sc.name, "file": str(f)}
         for b, r in results.items():
