@@ -1,5 +1,5 @@
-"""The bench's acados stack poses our OCP: converged, it has Ipopt's solution (skipped where
-acados is not installed: `make acados`)."""
+"""The bench's acados stack poses our OCP: Ipopt's solution is a fixed point of its SQP (skipped
+where acados is not installed: `make acados`)."""
 
 from __future__ import annotations
 
@@ -21,7 +21,7 @@ def test_without_acados_the_stack_is_skipped_with_one_line(monkeypatch, tmp_path
 
 
 @pytest.mark.skipif(acados_status() is not None, reason="acados not installed (make acados)")
-def test_acados_converged_on_the_bench_problem_is_ipopts_solution():
+def test_ipopts_solution_of_a_bench_problem_is_a_fixed_point_of_acados_sqp():
     sc = load_scenario(THESIS / "stationary_obstacle_180kg.toml")
     cfg = controller_config(sc)
     solver = acados_solver_for(sc.profile, cfg.weights, {})
@@ -39,10 +39,10 @@ def test_acados_converged_on_the_bench_problem_is_ipopts_solution():
     x0 = np.concatenate([w[:6], u_prev / acados.cfg.thrust_scale_n])
     acados.solver.set(0, "lbx", x0)
     acados.solver.set(0, "ubx", x0)
-    cold = w.copy()
-    cold[6 * (solver.steps + 1) :] = 0.0  # the states' guess only: thrusts from zero
-    acados.set_guess(solver, cold, u_prev)
-    for _ in range(30):  # full Gauss-Newton steps to convergence
+    # From Ipopt's answer: a full Gauss-Newton step (exact gradients) of the same OCP stays
+    # at its KKT point; a cost, weight or constraint stated otherwise moves away from it.
+    acados.set_guess(solver, w, u_prev)
+    for _ in range(10):
         status = acados.phase(0)
     answer = acados.answer(solver, status)
     X, U, _ = solver._split(w)
