@@ -57,8 +57,10 @@ pi_ghz=1.5 pi_ipc="1.0 0.7 1.2" pi_hz=10 pi_overhead=1.6
 count_scenario=scenarios/colreg/head_on.toml # a tracked vessel ahead: planner, tracker, a slot
 count_seconds=$(awk -v t="$ticks_b" 'BEGIN { print t / 10 + 1 }')
 backends="ipopt sqp rti"
-pip_packages="pymavlink pymap3d" # numpy, cffi, pyserial and shapely come from Debian
-root_packages="coinor-libipopt-dev gcc libc6-dev pkg-config python3 python3-venv python3-numpy python3-cffi python3-serial python3-shapely python3-pytest valgrind"
+# shapely from PyPI as `make deploy` gets it (pyproject: shapely>=2.0; the boat code uses its 2.0
+# vectorised API, bookworm ships 1.8); numpy, cffi and pyserial come from Debian.
+pip_packages="pymavlink pymap3d shapely>=2.0"
+root_packages="coinor-libipopt-dev gcc libc6-dev pkg-config python3 python3-venv python3-numpy python3-cffi python3-serial python3-pytest valgrind"
 host_packages="qemu-user-static binfmt-support debootstrap valgrind"
 if [ "$#" -gt 0 ]; then suites=("$@"); else suites=(bookworm trixie); fi
 
