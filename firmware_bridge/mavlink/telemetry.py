@@ -77,7 +77,9 @@ class TelemetrySettings:
 class VesselState:
     """The controller's state ``[x, y, yaw, u, v, r]`` (ENU, FLU) and its age.
 
-    ``received_s`` is the arrival time (link clock) of the oldest message it was built from.
+    ``received_s`` is the arrival time (link clock) of the oldest message it was built from,
+    ``position_received_s`` that of the position fix it holds (None: not known, use
+    ``received_s``).
     """
 
     x_m: float
@@ -87,6 +89,7 @@ class VesselState:
     v_m_s: float
     r_rad_s: float
     received_s: float
+    position_received_s: float | None = None
 
     def as_array(self) -> np.ndarray:
         return np.array([self.x_m, self.y_m, self.yaw_rad, self.u_m_s, self.v_m_s, self.r_rad_s])
@@ -368,6 +371,7 @@ class Telemetry:
             v_m_s,
             yaw_rate_enu_from_ned(float(att.msg.yawspeed)),
             oldest_s,
+            gpi.received_s,
         )
 
     def age_s(self, msg_type: str, now_s: float) -> float:

@@ -117,10 +117,6 @@ class SmoothPath:
     waypoint_along_m: np.ndarray  # (M,) path arc length nearest each route point
 
 
-def _left_normal(yaw_rad: float) -> np.ndarray:
-    return np.array([-math.sin(yaw_rad), math.cos(yaw_rad)])
-
-
 def smooth_route(
     route_xy: np.ndarray, leg_speeds_m_s: np.ndarray, config: GuidanceConfig
 ) -> SmoothPath:
@@ -147,7 +143,10 @@ def smooth_route(
             radius[i] = min(config.corner_radius_m, fit)
             cut[i] = radius[i] * half_tan
 
-    out = [pts[0]]
+    # Plain floats in the loop: a survey has thousands of chords, and numpy's per-call cost
+    # on 2-vectors was most of an engage's time.
+    ox, oy = float(pts[0, 0]), float(pts[0, 1])
+    out: list[tuple[float, float]] = [(ox, oy)]
     y0: list[float] = []
     y1: list[float] = []
     spd: list[float] = []
@@ -158,10 +157,12 @@ def smooth_route(
     yaw = float(headings[0])  # unwrapped: the sum of the turns so far
     step = math.radians(config.arc_step_deg)
     for i in range(n_legs):
-        end = pts[i + 1] - cut[i + 1] * tangents[i]
-        run = float(np.hypot(*(end - out[-1])))
+        ex = float(pts[i + 1, 0] - cut[i + 1] * tangents[i, 0])
+        ey = float(pts[i + 1, 1] - cut[i + 1] * tangents[i, 1])
+        run = math.hypot(ex - ox, ey - oy)
         if run > _MIN_LEG_M:
-            out.append(end)
+            ox, oy = ex, ey
+            out.append((ox, oy))
             y0.append(yaw)
             y1.append(yaw)
             spd.append(float(speeds[i]))
@@ -172,15 +173,17 @@ def smooth_route(
         th, r = float(turn[i + 1]), float(radius[i + 1])
         if r > 0.0:
             sign = 1.0 if th > 0.0 else -1.0
-            centre = out[-1] + sign * r * _left_normal(yaw)
+            # centre = last point + sign r n(yaw), n the left normal (-sin, cos)
+            cx, cy = ox + sign * r * -math.sin(yaw), oy + sign * r * math.cos(yaw)
             n = max(1, math.ceil(abs(th) / step))
             start = s
             v_arc = float(min(speeds[i], speeds[i + 1]))
             for k in range(1, n + 1):
                 psi = yaw + th * k / n
-                p = centre - sign * r * _left_normal(psi)
-                s += float(np.hypot(*(p - out[-1])))
-                out.append(p)
+                px, py = cx - sign * r * -math.sin(psi), cy - sign * r * math.cos(psi)
+                s += math.hypot(px - ox, py - oy)
+                ox, oy = px, py
+                out.append((ox, oy))
                 y0.append(yaw + th * (k - 1) / n)
                 y1.append(psi)
                 spd.append(v_arc)
@@ -194,7 +197,7 @@ def smooth_route(
         yaw += th
     along.append(s)
     return SmoothPath(
-        np.array(out),
+        np.array(out, dtype=float),
         np.array(y0),
         np.array(y1),
         np.array(spd),
@@ -316,10 +319,12 @@ class RouteGuidance:
             v_turn = np.sqrt(cfg.lateral_accel_m_s2 / curvature)
         v = np.minimum(v_leg, np.maximum(v_turn, cfg.corner_speed_ratio_min * v_leg))
         v[-1] = 0.0
-        ds = np.diff(self._grid)
-        for i in range(len(v) - 2, -1, -1):  # deceleration, backwards
-            v[i] = min(v[i], math.sqrt(v[i + 1] ** 2 + 2 * cfg.decel_m_s2 * ds[i]))
-        self._vmax = v
+        # Deceleration, backwards: v_i^2 = min(v_i^2, v_{i+1}^2 + 2 a ds_i), which unrolls to
+        # v_i^2 = min over j >= i of (v_j^2 + 2 a s_j) - 2 a s_i: a reversed running minimum
+        # (one numpy pass; the Python loop took ~0.3 s on a 6 km survey at each engage).
+        two_a_s = 2.0 * cfg.decel_m_s2 * self._grid
+        reach = np.minimum.accumulate((v * v + two_a_s)[::-1])[::-1]
+        self._vmax = np.sqrt(np.maximum(reach - two_a_s, 0.0))
 
     def speed_at(self, s: float) -> float:
         return _interp(float(s), self._grid_list, self._vmax_list)

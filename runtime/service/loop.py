@@ -126,7 +126,6 @@ from seadrone.runtime.service.world import FenceFeed, fence_features
 
 log = logging.getLogger(__name__)
 
-_GPI = "GLOBAL_POSITION_INT"
 #: Percentiles are over the most recent steps (10 Hz × 200 000 ≈ 5.5 h); counts are totals.
 _SAMPLES_KEPT = 200_000
 #: A gap in control longer than this restarts the solver cold (``Controller.restart``): its
@@ -616,9 +615,16 @@ class ControlLoop:
         release_s = now_s - late_s
         return release_s + (loop.deadline_s or self.period_s) - loop.solve_margin_ms * 1e-3
 
-    def _position_received_s(self, state: VesselState, now_s: float) -> float:
-        age_s = self.telemetry.age_s(_GPI, now_s)
-        return now_s - age_s if math.isfinite(age_s) else state.received_s
+    @staticmethod
+    def _position_received_s(state: VesselState, now_s: float) -> float:
+        """When the fix in ``state`` arrived, as of the step that started at ``now_s``.
+
+        The fix read with the state, not the newest one: a fix that arrives while the step
+        runs (engaging builds the route and the controller) belongs to the next step. One
+        that came in between the step's start and the read is as of now (age 0): the filter
+        would take it for a future-stamped, implausible fix."""
+        fix_s = state.received_s if state.position_received_s is None else state.position_received_s
+        return min(fix_s, now_s)
 
     # --- missions as items (vehicle, plan) ------------------------------------------------
 

@@ -123,6 +123,29 @@ def test_the_speed_profile_follows_the_curvature():
     assert v8.min() >= 0.9 and v8.max() == pytest.approx(1.5)
 
 
+def test_the_speed_profile_is_the_backward_deceleration_recursion():
+    """The profile's deceleration pass (a reversed running minimum) against its definition,
+    v_i = min(v_i, sqrt(v_{i+1}^2 + 2 a ds_i)) from the goal backwards, on a seeded route of
+    random legs, turns and speeds."""
+    rng = np.random.default_rng(11)
+    xy = np.cumsum(rng.uniform(-40.0, 40.0, (30, 2)), axis=0)
+    speeds = rng.uniform(0.5, 2.5, 30)
+    wps = [(float(x), float(y), float(v)) for (x, y), v in zip(xy, speeds, strict=True)]
+    g = RouteGuidance.from_goal((0.0, 0.0), wps, None, CFG)
+    half = 0.5 * CFG.curvature_window_m
+    lo, hi = np.clip(g._grid - half, 0.0, g.length_m), np.clip(g._grid + half, 0.0, g.length_m)
+    turned = np.abs(g._yaw_unwrapped(hi) - g._yaw_unwrapped(lo))
+    with np.errstate(divide="ignore"):
+        v_turn = np.sqrt(CFG.lateral_accel_m_s2 / (turned / np.maximum(hi - lo, CFG.grid_m)))
+    v_leg = g.leg_speeds_m_s[g._segment(g._grid)]
+    v = np.minimum(v_leg, np.maximum(v_turn, CFG.corner_speed_ratio_min * v_leg))
+    v[-1] = 0.0
+    for i in range(len(v) - 2, -1, -1):
+        ds = g._grid[i + 1] - g._grid[i]
+        v[i] = min(v[i], math.sqrt(v[i + 1] ** 2 + 2.0 * CFG.decel_m_s2 * ds))
+    assert np.max(np.abs(g._vmax - v)) < 1e-9
+
+
 def test_the_first_node_starts_from_the_speed_over_ground_in_a_following_current():
     g = _route([(0.0, 0.0), (0.0, 100.0)])
     at_rest = np.array([0.0, 10.0, math.pi / 2, 0.0, 0.0, 0.0])
