@@ -17,7 +17,7 @@ from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
     from seadrone.firmware_bridge.vessel.frames import GeodeticOrigin
-    from seadrone.runtime.evaluation.results import ResultJson
+    from seadrone.runtime.evaluation.results import ResultJson, TrafficFreeTimes
     from seadrone.runtime.evaluation.scenario import Scenario
 
 from seadrone.exit_codes import ExitCode
@@ -111,10 +111,26 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     return ExitCode.OK
 
 
-def cmd_demo(args: argparse.Namespace) -> int:
+def _demo_row(f: Path, vessel: str | None, out: Path, traffic_free: TrafficFreeTimes) -> ResultJson:
+    """One scenario of the demo: simulated, its JSON and plot under ``out``, its table row."""
     from seadrone.firmware_bridge.vessel.settings import write_json_atomic
     from seadrone.runtime.evaluation.plot import PlotUnavailable, plot_run
-    from seadrone.runtime.evaluation.simulate import simulate, traffic_free_times
+    from seadrone.runtime.evaluation.simulate import simulate
+
+    sc = _load(str(f), vessel)
+    run = simulate(sc, traffic_free=traffic_free)
+    r = run.result
+    write_json_atomic(out / f"{f.stem}.{sc.profile.name}.json", r)
+    try:
+        plot_run(sc, run.history, out / f"{f.stem}.{sc.profile.name}.png")
+    except PlotUnavailable as e:
+        print(f"(no plots: {e})", file=sys.stderr)
+    print(_summary(r), flush=True)
+    return r
+
+
+def cmd_demo(args: argparse.Namespace) -> int:
+    from seadrone.runtime.evaluation.simulate import traffic_free_times
 
     out = Path(args.out)
     files = sorted(THESIS_SCENARIOS.glob("*.toml"))
@@ -123,28 +139,12 @@ def cmd_demo(args: argparse.Namespace) -> int:
     traffic_free = traffic_free_times()  # scenarios that share a route share its twin run
     for vessel in args.vessels:
         for f in files:
-            sc = _load(str(f), vessel)
-            run = simulate(sc, traffic_free=traffic_free)
-            r = run.result
-            write_json_atomic(out / f"{f.stem}.{sc.profile.name}.json", r)
-            try:
-                plot_run(sc, run.history, out / f"{f.stem}.{sc.profile.name}.png")
-            except PlotUnavailable as e:
-                print(f"(no plots: {e})", file=sys.stderr)
-            print(_summary(r), flush=True)
+            r = _demo_row(f, vessel, out, traffic_free)
             ok &= r["reached"] and r["collisions"] == 0
     # The world rows: each on its own vessel, with what it must show beside the table's row.
     world: list[ResultJson] = []
     for f in sorted(p for d in WORLD_SCENARIOS for p in d.glob("*.toml")):
-        sc = _load(str(f), None)
-        run = simulate(sc, traffic_free=traffic_free)
-        r = run.result
-        write_json_atomic(out / f"{f.stem}.{sc.profile.name}.json", r)
-        try:
-            plot_run(sc, run.history, out / f"{f.stem}.{sc.profile.name}.png")
-        except PlotUnavailable as e:
-            print(f"(no plots: {e})", file=sys.stderr)
-        print(_summary(r), flush=True)
+        r = _demo_row(f, None, out, traffic_free)
         world.append(r)
         hz = r.get("hazards")
         ok &= r["reached"] and r["collisions"] == 0
