@@ -53,6 +53,7 @@ class NeutralReason(enum.Enum):
     SHUTDOWN = "shutdown"
     LINK_LOST = "vehicle link lost"
     VEHICLE_SETUP = "vehicle set-up in progress"
+    ENGAGING = "building the controller for the route"
     NO_MISSION = "no mission to fly"
     STEP_OVERRUN = "control step overran the fallback horizon"
     UNSAFE_PARAMS = "vehicle failsafe parameters unsafe"

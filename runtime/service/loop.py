@@ -63,6 +63,7 @@ import math
 import signal
 import threading
 from collections import Counter, deque
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TypedDict
@@ -197,6 +198,35 @@ class LoopStats:
     step_ms: Samples = field(default_factory=lambda: Samples(_SAMPLES_KEPT))
 
 
+class _ControllerBuild:
+    """``make()`` run once on a thread of ``clock`` (so that in lockstep it is scheduled on
+    simulated time like the loop's other threads); ``done`` is set when it returned or
+    raised."""
+
+    def __init__(
+        self,
+        clock: Clock,
+        make: Callable[[], Controller],
+        start: StartState,
+        origin: tuple[float, float],
+    ) -> None:
+        self.start = start
+        self.origin = origin
+        self.done = threading.Event()
+        self.controller: Controller | None = None
+        self.error: Exception | None = None
+        self._make = make
+        clock.start_thread(self._run, "controller-build")
+
+    def _run(self) -> None:
+        try:
+            self.controller = self._make()
+        except Exception as e:  # handed to the loop's step, which logs it and goes neutral
+            self.error = e
+        finally:
+            self.done.set()
+
+
 class ControlLoop:
     """The fixed-rate loop. ``run(stop)`` until the event is set; ``shutdown(reason)`` after.
 
@@ -257,6 +287,7 @@ class ControlLoop:
         self._solved_s = -math.inf  # when the last solved plan was computed
         self.stats = LoopStats()
         self.controller: Controller | None = None
+        self._build: _ControllerBuild | None = None
         self.route: Route | None = None
         self._t0_s = 0.0
         self._grid_s: float | None = None  # release k is at _grid_s + k * period
@@ -440,6 +471,9 @@ class ControlLoop:
         controller = self._engage(state, now_s)
         if self._route_conflict is not None:
             self._send_neutral(NeutralReason.ROUTE_THROUGH_HAZARD, self._route_conflict, record)
+            return
+        if controller is None:
+            self._send_neutral(NeutralReason.ENGAGING, "route and controller being built", record)
             return
         x = state.as_array()
         raw_xy = (float(x[0]), float(x[1]))
@@ -665,6 +699,7 @@ class ControlLoop:
                 version=version,
             )
             self.controller = None
+            self._build = None  # one in flight is for the old mission: its result is dropped
             self.active_mission = None
         if version == 0:
             self._send_neutral(NeutralReason.NO_MISSION, "no mission from the vehicle yet", record)
@@ -724,38 +759,35 @@ class ControlLoop:
         if a.progress is not None:
             a.progress.tick(now_s)
 
-    def _engage(self, state: VesselState, now_s: float) -> Controller:
+    def _engage(self, state: VesselState, now_s: float) -> Controller | None:
+        """The controller for this step; None while it is being built.
+
+        The route is made here, on the loop's thread (the mission's bookkeeping lives
+        here); the controller for it is built on a thread of the loop's clock, because on a
+        long survey that takes longer than a period (the guidance's path and speed profile:
+        ~50 ms for 69 waypoints here, a few times that on a Pi) and the step must end on time.
+        Meanwhile the steps send neutral (``ENGAGING``): the boat is at rest, just armed."""
         if self.controller is None:
-            origin = self.telemetry.origin
-            assert origin is not None  # a fresh state implies an origin
-            start: StartState = (
-                state.x_m,
-                state.y_m,
-                state.yaw_rad,
-                state.u_m_s,
-                state.v_m_s,
-                state.r_rad_s,
-            )
-            if self._mission_items() is not None:
-                self.route = self._start_item_mission(start, now_s)
-            else:
-                self.route = self.config.mission_route(start, origin)
-            self.route = self._route_round_hazards(self.route)
-            self.solver.reset()
-            self.controller = Controller.for_route(
-                self.route,
-                self.config.vehicle.profile,
-                self.solver,
-                self.config.controller,
-                hazards=self.hazards,
-            )
+            if self._build is None:
+                self._start_build(state, now_s)
+                return None
+            build = self._build
+            if not build.done.is_set():
+                return None
+            self._build = None
+            if build.error is not None:
+                raise build.error  # a step error: neutral and logged; the next step retries
+            assert build.controller is not None
+            self.controller = build.controller
+            self.controller.hazards = self.hazards  # the map may have changed meanwhile
+            assert self.route is not None
             emit(
                 logging.INFO,
                 "engaged",
                 "control engaged: route built from the current position",
-                start=[round(v, 3) for v in start],
+                start=[round(v, 3) for v in build.start],
                 route=[[w.x_m, w.y_m] for w in self.route.waypoints],
-                origin=[origin.latitude_deg, origin.longitude_deg],
+                origin=list(build.origin),
             )
         elif now_s - self._last_engaged_s > _REENGAGE_RESET_S:
             # Back after a pause: the solver restarts cold and the previous thrust is
@@ -767,6 +799,36 @@ class ControlLoop:
             )
         self._last_engaged_s = now_s
         return self.controller
+
+    def _start_build(self, state: VesselState, now_s: float) -> None:
+        origin = self.telemetry.origin
+        assert origin is not None  # a fresh state implies an origin
+        start: StartState = (
+            state.x_m,
+            state.y_m,
+            state.yaw_rad,
+            state.u_m_s,
+            state.v_m_s,
+            state.r_rad_s,
+        )
+        if self._mission_items() is not None:
+            route = self._start_item_mission(start, now_s)
+        else:
+            route = self.config.mission_route(start, origin)
+        self.route = route = self._route_round_hazards(route)
+        self.solver.reset()
+        profile, settings, hazards = (
+            self.config.vehicle.profile,
+            self.config.controller,
+            self.hazards,
+        )
+
+        def make() -> Controller:
+            return Controller.for_route(route, profile, self.solver, settings, hazards=hazards)
+
+        self._build = _ControllerBuild(
+            self.clock, make, start, (origin.latitude_deg, origin.longitude_deg)
+        )
 
     # --- bookkeeping --------------------------------------------------------------------
 
