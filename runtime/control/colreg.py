@@ -190,6 +190,7 @@ class _Seen:
     vx_m_s: float
     vy_m_s: float
     radius_m: float
+    stationary: bool = False  # a fixed object (``controller.Vessel.stationary``): no role
 
 
 @dataclass(frozen=True)
@@ -299,7 +300,8 @@ class ColregPlanner:
                     self._next_id += 1
                 else:
                     given = free.pop(best)[0].id
-            out.append(_Seen(given, v.x_m, v.y_m, v.vx_m_s, v.vy_m_s, v.radius_m))
+            fixed = bool(getattr(v, "stationary", False))
+            out.append(_Seen(given, v.x_m, v.y_m, v.vx_m_s, v.vy_m_s, v.radius_m, fixed))
         self._previous = [(s, t_s) for s in out]
         return out
 
@@ -320,8 +322,12 @@ class ColregPlanner:
         cfg = self.config
         seen = self._identify(vessels, t_s)
         stationary_speed = cfg.assessor.encounter.stationary_speed_m_s
+        # A fixed object (the tracker's stationary test, or slower than a course means) has
+        # no rule role: an obstacle slot, kept clear of by the MPC's separation constraint.
         moving = [
-            i for i, v in enumerate(seen) if math.hypot(v.vx_m_s, v.vy_m_s) >= stationary_speed
+            i
+            for i, v in enumerate(seen)
+            if not v.stationary and math.hypot(v.vx_m_s, v.vy_m_s) >= stationary_speed
         ]
         prog = guidance.progress(float(state[0]), float(state[1]))
         # Plans are judged at the leg's speed, not at the start-up ramp of the reference.

@@ -101,6 +101,9 @@ class Vessel:
     # A stable identity (MMSI, scenario index) when the source has one; without it the COLREG
     # planner associates vessels from step to step by position.
     id: Hashable | None = None
+    # A fixed object (a buoy, a moored boat: ``Track.stationary``): no COLREG role, whatever
+    # speed it is given; its velocity is 0 where the tracker marks it.
+    stationary: bool = False
 
 
 @dataclass

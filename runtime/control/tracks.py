@@ -29,6 +29,15 @@ the growth since then is added to the vessel's radius wherever clearance counts
 service hands the planner). A track lives ``max_age_s`` without a report, a vessel at anchor
 ``stationary_max_age_s``.
 
+Stationary objects (issue 15 item 5). A caller that has decided an object does not move
+(``runtime/control/fusion.py``: a perception track whose velocity is consistent with zero)
+marks its track with :meth:`Tracker.set_stationary`. Such a track is predicted at rest (its
+velocity reads 0 wherever it is used: the planner, the COLREG roles, gating), its position
+uncertainty does not grow with time (a constant-position model: ``P_pp``), and it lives
+``stationary_max_age_s`` without an update, as a vessel at anchor does. The filter behind it
+keeps running as a constant-velocity filter, so that it is ready when the caller finds the
+object moving again.
+
 Bounded work (issue 13, item 2). ``prune(now_s, own_xy)`` expires stale tracks (older than
 ``max_age_s``), drops those whose clearance from the own ship exceeds ``max_range_m`` and
 keeps the nearest ``max_tracks`` (defaults 30 s, 2 km, 32; :class:`TrackerConfig`), so the
@@ -196,6 +205,8 @@ class Track:
     #: last report (``uncertainty_sigmas`` x the growth of the filter's position sigma since
     #: then, at most ``max_uncertainty_m``); 0 at an update. It enters the clearance.
     uncertainty_m: float = 0.0
+    #: Marked at rest (:meth:`Tracker.set_stationary`): predicted with zero velocity.
+    stationary: bool = False
 
     @property
     def age_s(self) -> float:
@@ -290,13 +301,25 @@ class _Filter:
         vel_sigma = cfg.initial_velocity_sigma_m_s if vel is None else cfg.velocity_sigma_m_s
         pos_sigma = cfg.position_sigma_m if position_sigma_m is None else position_sigma_m
         self.cov = np.diag([pos_sigma**2, vel_sigma**2])
+        #: At rest (``Tracker.set_stationary``): zero velocity out, no growth of P_pp.
+        self.stationary = False
 
     def speed_m_s(self) -> float:
+        """The speed the track is taken to have (0 when marked stationary)."""
+        if self.stationary:
+            return 0.0
         return float(math.hypot(self.state[1, 0], self.state[1, 1]))
 
+    def velocity(self) -> np.ndarray:
+        """The velocity the track is predicted with: the filter's, 0 when stationary."""
+        return np.zeros(2) if self.stationary else self.state[1]
+
     def _sigma_at(self, dt: float, cfg: TrackerConfig) -> float:
-        """Position sigma predicted ``dt`` after the last update (``F P Fᵀ + Q``)."""
+        """Position sigma predicted ``dt`` after the last update (``F P Fᵀ + Q``; ``P_pp``
+        for a stationary track: a fixed object's position does not spread)."""
         p_pp, p_pv, p_vv = self.cov[0, 0], self.cov[0, 1], self.cov[1, 1]
+        if self.stationary:
+            return math.sqrt(max(0.0, p_pp))
         var = p_pp + 2.0 * dt * p_pv + dt * dt * p_vv + cfg.accel_noise_m2_s3 * dt**3 / 3.0
         return math.sqrt(max(0.0, var))
 
@@ -437,7 +460,8 @@ class Tracker:
     def _track(self, track_id: TrackId) -> Track:
         filt = self._filters[track_id]
         radius_m, source, updates = self._meta[track_id]
-        (x, y), (vx, vy) = filt.state
+        x, y = filt.state[0]
+        vx, vy = filt.velocity()
         return Track(
             id=track_id,
             time_s=filt.time_s,
@@ -449,6 +473,7 @@ class Tracker:
             radius_m=radius_m,
             source=source,
             updates=updates,
+            stationary=filt.stationary,
         )
 
     def get(self, track_id: TrackId) -> Track | None:
@@ -459,6 +484,12 @@ class Tracker:
         """The track's predicted position variance per axis at ``time_s`` (m²), what gating
         a new observation against it needs (``runtime/control/fusion.py``)."""
         return self._filters[track_id].position_variance_m2(time_s, self.config)
+
+    def set_stationary(self, track_id: TrackId, stationary: bool) -> None:
+        """Mark a track at rest (predicted with zero velocity, no growth of its position
+        uncertainty, ``stationary_max_age_s`` to live) or under way again (module
+        docstring)."""
+        self._filters[track_id].stationary = stationary
 
     def remove(self, track_id: TrackId) -> None:
         """Forget a track (a perception track that expired or joined an AIS one)."""
@@ -487,8 +518,9 @@ class Tracker:
         clearance: list[tuple[float, TrackId]] = []
         for i, f in self._filters.items():
             dt = now_s - f.time_s
-            x = float(f.state[0, 0] + f.state[1, 0] * dt) - float(p_o[0])
-            y = float(f.state[0, 1] + f.state[1, 1] * dt) - float(p_o[1])
+            v = f.velocity()
+            x = float(f.state[0, 0] + v[0] * dt) - float(p_o[0])
+            y = float(f.state[0, 1] + v[1] * dt) - float(p_o[1])
             radius = self._meta[i][0] + f.uncertainty_m(now_s, cfg)
             clearance.append((math.hypot(x, y) - radius, i))
         far = [i for c, i in clearance if not c <= cfg.max_range_m]  # NaN counts as far

@@ -347,6 +347,14 @@ def runtime_config_for_scenario(
         if scenario.hazards_file:
             world["hazards"] = scenario.hazards_file
         cfg["world"] = world
+    if scenario.perception is not None:
+        # The boat's config says what its perception sensor covers (the fusion expires a
+        # stationary track only for what the sensor should see: docs/perception.md); here it
+        # is the stub's sensor model.
+        cfg["perception"] = {
+            "fov_deg": scenario.perception.fov_deg,
+            "range_m": scenario.perception.range_m,
+        }
     if loop_overrides:
         cfg["loop"] = dict(loop_overrides)
     if solver_backend:

@@ -15,12 +15,13 @@ import numpy as np
 
 from seadrone.firmware_bridge.mavlink.perception import PerceptionInput, PerceptionSettings
 from seadrone.firmware_bridge.sitl.perception import (
+    PerceptionModel,
     PerceptionSensor,
     SeenObject,
     obstacle_distance_3d,
 )
 from seadrone.runtime.control.controller import Vessel
-from seadrone.runtime.control.fusion import DetectionFusion, PointDetection
+from seadrone.runtime.control.fusion import DetectionFusion, FusionConfig, PointDetection
 from seadrone.runtime.control.tracks import EnuObservation, Tracker
 from seadrone.runtime.evaluation.scenario import Scenario
 
@@ -28,6 +29,13 @@ from seadrone.runtime.evaluation.scenario import Scenario
 def needs_perception(scenario: Scenario) -> bool:
     """Whether the scenario's traffic goes through sensors rather than exactly to the MPC."""
     return scenario.perception is not None or any(not o.ais for o in scenario.obstacles)
+
+
+def fusion_config_for(model: PerceptionModel | None) -> FusionConfig:
+    """The fusion's defaults with the sensor's coverage (field of view, range) of ``model``."""
+    if model is None:
+        return FusionConfig()
+    return FusionConfig(sensor_fov_deg=model.fov_deg, sensor_range_m=model.range_m)
 
 
 class PerceivedTraffic:
@@ -43,7 +51,9 @@ class PerceivedTraffic:
         self._pose: tuple[float, float, float] | None = None
         self.input = PerceptionInput(lambda _t: self._pose, settings or PerceptionSettings())
         self.tracker = Tracker()
-        self.fusion = DetectionFusion(self.tracker)
+        # The runtime knows its sensor's coverage from its config; here from the model (HIL
+        # writes the same into the runtime's [perception]: evaluation/hil.py).
+        self.fusion = DetectionFusion(self.tracker, fusion_config_for(model))
 
     def vessels(self, t_s: float, state: Sequence[float] | np.ndarray) -> list[Vessel]:
         own_xy = (float(state[0]), float(state[1]))
@@ -64,10 +74,18 @@ class PerceivedTraffic:
                     for d in self.input.take()
                 ]
             )
-        self.fusion.expire(t_s)
+        self.fusion.expire(t_s, (own_xy[0], own_xy[1], float(state[2])))
         self.tracker.prune(t_s, own_xy)
+        fusion = self.fusion  # a track not known to move goes at rest (fusion.under_way)
         return [
-            Vessel(t.x_m, t.y_m, t.vx_m_s, t.vy_m_s, t.clearance_radius_m, id=t.id)
+            Vessel(
+                t.x_m,
+                t.y_m,
+                *fusion.planner_velocity(t),
+                t.clearance_radius_m,
+                id=t.id,
+                stationary=not fusion.under_way(t),
+            )
             for t in self.tracker.tracks(t_s, own_xy, order="distance")
         ]
 
@@ -83,4 +101,5 @@ class PerceivedTraffic:
             "rejected": f.rejected,
             "expired": f.expired,
             "merged": f.merged,
+            "kept_out_of_view": f.kept_out_of_view,
         }

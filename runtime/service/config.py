@@ -132,6 +132,7 @@ from seadrone.firmware_bridge.vessel.settings import (
     read_settings_file,
 )
 from seadrone.runtime.control.controller import ControllerConfig, parse_controller_config
+from seadrone.runtime.control.fusion import FusionConfig
 from seadrone.runtime.control.guidance import GuidanceConfig
 from seadrone.runtime.control.hazard_files import DEFAULT_CLEARANCE_M, HazardFeature
 from seadrone.runtime.control.route import (
@@ -328,6 +329,9 @@ class RuntimeConfig:
     log: LogConfig = field(default_factory=LogConfig)
     current: CurrentConfig = field(default_factory=CurrentConfig)
     perception: PerceptionSettings = field(default_factory=PerceptionSettings)
+    #: The fusion's knowledge of the sensor (its coverage) and its test of rest, from the
+    #: same ``[perception]`` table (docs/perception.md).
+    fusion: FusionConfig = field(default_factory=FusionConfig)
     world: WorldConfig = field(default_factory=WorldConfig)
 
     def mission_route(self, start_state: StartState, origin: GeodeticOrigin) -> Route:
@@ -580,8 +584,9 @@ def _mission(t: Table, base: Path) -> Mission:
     return Mission((point,), yaw, tol_pos, tol_head)
 
 
-def _perception(t: Table) -> PerceptionSettings:
-    """``[perception]``: the perception computer's detections (docs/perception.md)."""
+def _perception(t: Table) -> tuple[PerceptionSettings, FusionConfig]:
+    """``[perception]``: the perception computer's detections and what the fusion knows of
+    its sensor (docs/perception.md)."""
     d = PerceptionSettings()
     s = PerceptionSettings(
         component=t.integer("component", d.component, minimum=0, maximum=255),
@@ -594,8 +599,28 @@ def _perception(t: Table) -> PerceptionSettings:
         cluster_gap_m=t.number("cluster_gap_m", d.cluster_gap_m, positive=True, maximum=100.0),
         min_radius_m=t.number("min_radius_m", d.min_radius_m, positive=True, maximum=100.0),
     )
+    f = FusionConfig()
+    range_m = t.optional_number("range_m", positive=True, maximum=10_000.0)
+    stationary = t.number(
+        "stationary_confidence", f.stationary_confidence, positive=True, maximum=0.999999
+    )
+    fusion = FusionConfig(
+        sensor_fov_deg=t.number("fov_deg", f.sensor_fov_deg, positive=True, maximum=360.0),
+        sensor_range_m=math.inf if range_m is None else range_m,
+        fov_margin_deg=t.number("fov_margin_deg", f.fov_margin_deg, minimum=0.0, maximum=90.0),
+        stationary_confidence=stationary,
+        moving_confidence=t.number(
+            "moving_confidence", f.moving_confidence, minimum=stationary, maximum=0.999999
+        ),
+        stationary_test_max_speed_m_s=t.number(
+            "stationary_test_max_speed_m_s",
+            f.stationary_test_max_speed_m_s,
+            positive=True,
+            maximum=20.0,
+        ),
+    )
     t.finish()
-    return s
+    return s, fusion
 
 
 def _safety(t: Table) -> SafetyConfig:
@@ -783,7 +808,7 @@ def parse_runtime_config(data: dict[str, Any], source: str | Path) -> RuntimeCon
     solver = _solver(t.table("solver"))
     log = _log(t.table("log"), base)
     current = _current(t.table("current"))
-    perception = _perception(t.table("perception"))
+    perception, fusion = _perception(t.table("perception"))
     world = _world(t.table("world"), base, origin)
     t.finish()
     return RuntimeConfig(
@@ -801,6 +826,7 @@ def parse_runtime_config(data: dict[str, Any], source: str | Path) -> RuntimeCon
         log=log,
         current=current,
         perception=perception,
+        fusion=fusion,
         world=world,
     )
 

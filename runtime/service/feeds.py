@@ -22,7 +22,7 @@ from seadrone.firmware_bridge.mavlink.telemetry import StaleTelemetry, Telemetry
 from seadrone.firmware_bridge.vessel.profile import VesselProfile
 from seadrone.runtime.control.controller import Vessel
 from seadrone.runtime.control.estimator import CurrentEstimator, EstimatorConfig, NavMeasurement
-from seadrone.runtime.control.fusion import DetectionFusion, PointDetection
+from seadrone.runtime.control.fusion import DetectionFusion, FusionConfig, PointDetection
 from seadrone.runtime.control.tracks import EnuObservation, Tracker, TrackerConfig
 from seadrone.runtime.service.config import CurrentConfig, RuntimeConfig
 from seadrone.runtime.service.list_feed import ListFeed
@@ -82,13 +82,17 @@ class Traffic:
     by both stays its AIS track, an object only perception sees is a track once confirmed."""
 
     def __init__(
-        self, telemetry: Telemetry, max_age_s: float, perception: PerceptionInput | None = None
+        self,
+        telemetry: Telemetry,
+        max_age_s: float,
+        perception: PerceptionInput | None = None,
+        fusion: FusionConfig | None = None,
     ) -> None:
         self.telemetry = telemetry
         self.max_age_s = max_age_s
         self.tracker = Tracker(TrackerConfig(max_age_s=max_age_s))
         self.perception = perception
-        self.fusion = DetectionFusion(self.tracker)
+        self.fusion = DetectionFusion(self.tracker, fusion)
         self._ingested_s: dict[int, float] = {}
         self._first_s: float | None = None
         self._said_silent = False
@@ -112,8 +116,16 @@ class Traffic:
                 ok=False,
             )
 
-    def vessels(self, now_s: float, own_xy: tuple[float, float], slots: int) -> list[Vessel]:
-        """The nearest ``slots`` vessels. Bounded work per step, whatever arrives (issue 13):
+    def vessels(
+        self,
+        now_s: float,
+        own_xy: tuple[float, float],
+        slots: int,
+        own_yaw_rad: float | None = None,
+    ) -> list[Vessel]:
+        """The nearest ``slots`` vessels; ``own_yaw_rad`` (with ``own_xy``) says where the
+        perception sensor looks, which a stationary track's expiry needs (fusion.py).
+        Bounded work per step, whatever arrives (issue 13):
         the telemetry holds at most ``2 x TelemetrySettings.max_ais_contacts`` contacts, the
         tracker is pruned to its nearest ``TrackerConfig.max_tracks`` within ``max_range_m``
         every step, and only reports not yet folded in are ingested."""
@@ -140,12 +152,23 @@ class Traffic:
                     for d in self.perception.take()
                 ]
             )
-            self.fusion.expire(now_s)
+            pose = None if own_yaw_rad is None else (own_xy[0], own_xy[1], own_yaw_rad)
+            self.fusion.expire(now_s, pose)
         self.tracker.prune(now_s, own_xy)
         tracks = self.tracker.tracks(now_s, own_xy, order="distance")[:slots]
-        # The MMSI goes along so the COLREG planner keeps each vessel's role by identity.
+        # The MMSI goes along so the COLREG planner keeps each vessel's role by identity; a
+        # perception track not known to move goes at rest, with no COLREG role (fusion.py).
+        fusion = self.fusion
         return [
-            Vessel(t.x_m, t.y_m, t.vx_m_s, t.vy_m_s, t.clearance_radius_m, id=t.id) for t in tracks
+            Vessel(
+                t.x_m,
+                t.y_m,
+                *fusion.planner_velocity(t),
+                t.clearance_radius_m,
+                id=t.id,
+                stationary=not fusion.under_way(t),
+            )
+            for t in tracks
         ]
 
 
@@ -175,6 +198,7 @@ def perception_summary(traffic: Traffic) -> dict[str, Any]:
         "rejected": f.rejected,
         "expired": f.expired,
         "merged": f.merged,
+        "kept_out_of_view": f.kept_out_of_view,
     }
 
 

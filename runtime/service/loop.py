@@ -273,7 +273,7 @@ class ControlLoop:
         if config.perception.component:  # the perception computer's detections (issue 15)
             perception = PerceptionInput(telemetry_pose(telemetry), config.perception)
             link.add_component_listener(config.perception.component, perception.update)
-        self.traffic = Traffic(telemetry, config.safety.ais_max_age_s, perception)
+        self.traffic = Traffic(telemetry, config.safety.ais_max_age_s, perception, config.fusion)
         self.plausibility = Plausibility.for_profile(config.vehicle.profile, config.filter)
         self.position_filter = self.plausibility.position_filter
         self.current = CurrentFeed(config.current, config.vehicle.profile)
@@ -499,7 +499,9 @@ class ControlLoop:
         x[5] = verdict.r_rad_s
         # The MPC's u, v are through the water: over ground less the current.
         x[3], x[4] = body_velocity_from_ground(ground_enu_m_s, x[2], current_enu_m_s)
-        vessels = self.traffic.vessels(now_s, (float(x[0]), float(x[1])), self.solver.slots)
+        vessels = self.traffic.vessels(
+            now_s, (float(x[0]), float(x[1])), self.solver.slots, float(x[2])
+        )
         self.solver.set_deadline(self.clock.solve_deadline_s(self._solve_deadline_s(now_s, late_s)))
         plan = controller.step(x, now_s - self._t0_s, vessels, current_enu_m_s)
         self._note_solver(plan)

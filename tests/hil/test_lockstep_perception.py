@@ -1,8 +1,9 @@
-"""A crossing vessel without AIS, seen only by the perception computer, flown by the real
-runtime in lockstep (issue 15 items 4 and 5): the stub's sensor model sends
-OBSTACLE_DISTANCE_3D from its own component, with missed detections and 1 false alarm a
-minute; the runtime confirms the vessel and gives way to it as ``simulate`` does
-(tests/runtime/test_perception_scenarios.py), and no false alarm stops the mission."""
+"""A crossing vessel without AIS and a buoy channel without AIS or chart, seen only by the
+perception computer, flown by the real runtime in lockstep (issue 15 items 4 and 5): the
+stub's sensor model sends OBSTACLE_DISTANCE_3D from its own component, with missed
+detections and 1 false alarm a minute; the runtime confirms the vessel and gives way to it,
+and follows the channel keeping each mark while it is out of view, as ``simulate`` does
+(tests/runtime/test_perception_scenarios.py)."""
 
 from __future__ import annotations
 
@@ -16,7 +17,8 @@ from seadrone.runtime.evaluation.scenario import load_scenario
 
 pytestmark = pytest.mark.hil
 
-SCENARIO = Path(__file__).resolve().parents[2] / "scenarios" / "perception" / "crossing_no_ais.toml"
+SCENARIOS = Path(__file__).resolve().parents[2] / "scenarios" / "perception"
+SCENARIO = SCENARIOS / "crossing_no_ais.toml"
 
 
 def test_a_crossing_vessel_without_ais_is_avoided_in_lockstep_hil():
@@ -32,3 +34,17 @@ def test_a_crossing_vessel_without_ais_is_avoided_in_lockstep_hil():
     assert p["messages"] > 0 and p["refused"] == 0
     # the vessel was confirmed and tracked (no AIS track to join)
     assert p["confirmed"] >= 1 and p["associated"] > 50 and p["associated_ais"] == 0
+
+
+def test_a_buoy_channel_seen_only_by_perception_is_followed_in_lockstep_hil():
+    # The runtime knows the sensor's coverage from its config (the harness writes the stub's
+    # 120 deg x 80 m into [perception]) and keeps each mark while it is out of view.
+    sc = load_scenario(SCENARIOS / "buoy_channel_no_ais.toml")
+    run = run_lockstep(sc, HilOptions(solver_backend="rti", seed=0))
+    r = run.result
+    assert r["reached"] and r["collisions"] == 0, r
+    assert r["min_separation_m"] >= sc.min_separation_m
+    assert all(ob["encounter"] == "none" for ob in r["obstacles"])
+    p = run.summary["perception"]
+    assert p["refused"] == 0 and p["confirmed"] == 10 and p["expired"] == 0
+    assert p["kept_out_of_view"] == 10

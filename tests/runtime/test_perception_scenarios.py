@@ -1,6 +1,6 @@
 """The perception scenarios in ``simulate`` (issue 15 items 4 and 5): false alarms at 1 per
-minute leave the mission as it is without perception, and a crossing vessel without AIS is
-seen, confirmed and given way to."""
+minute leave the mission as it is without perception, a crossing vessel without AIS is
+seen, confirmed and given way to, and a buoy channel without AIS or chart is followed."""
 
 from __future__ import annotations
 
@@ -44,6 +44,25 @@ def test_a_crossing_vessel_without_ais_is_confirmed_and_given_way_to(twins):
     assert p["confirmed"] >= 1 and p["false_alarms"] >= 1
     (ob,) = r["obstacles"]
     assert ob["encounter"] == "crossing_give_way" and ob["colreg"]["violations"] == 0
+
+
+def test_a_buoy_channel_seen_only_by_perception_is_followed_on_its_centre_line(twins):
+    # Ten 0.6 m marks without AIS and no chart (issue 15 item 5): each is a stationary track,
+    # kept while it is abeam or astern (out of the 120 deg field of view), none a vessel to
+    # give way to. The boat runs the centre line as with the charted marks
+    # (scenarios/world/buoy_channel.toml: 91.0 s, 6.1 m from starboard buoy 4).
+    sc = load_scenario(SCENARIOS / "buoy_channel_no_ais.toml")
+    assert sc.perception is not None and sc.perception.p_detect < 1.0
+    assert len(sc.obstacles) == 10 and not any(o.ais for o in sc.obstacles)
+    assert sc.hazards.empty  # no chart: only the sensor sees them
+    r = simulate(sc, backend="sqp", traffic_free=twins).result
+    assert r["reached"] and r["collisions"] == 0, r
+    assert r["min_separation_m"] >= sc.min_separation_m
+    assert r["max_cross_track_m"] < 1.0 and r["time_lost_s"] < 2.0  # not pushed off the line
+    p = r["perception"]
+    assert p["confirmed"] == 10 and p["expired"] == 0  # one track per mark, none lost abeam
+    assert p["kept_out_of_view"] == 10 and p["false_alarms"] >= 1
+    assert all(ob["encounter"] == "none" for ob in r["obstacles"])
 
 
 @pytest.mark.parametrize(

@@ -57,6 +57,12 @@ def test_example_boat_config_is_valid_and_documents_a_real_boat():
         ),
         (lambda d: d.update(loop={"deadline_s": 0.05}), "loop.deadline_s", "control period"),
         (lambda d: d["link"].update(endpoint="udpout:nohost"), "link.endpoint", "HOST:PORT"),
+        (lambda d: d["perception"].update(fov_deg=400.0), "perception.fov_deg", "<="),
+        (
+            lambda d: d["perception"].update(moving_confidence=0.9),
+            "perception.moving_confidence",
+            ">=",
+        ),
     ],
 )
 def test_broken_runtime_config_is_refused_naming_key_and_reason(edit, key, reason):
@@ -119,3 +125,19 @@ def test_position_filter_smooths_fix_noise_without_lagging_a_moving_boat():
         t = 40.0 + 0.1 * k
         x, _ = f.update(100.0 + v[0] * 0.1 * (k - 1), 0.0, v, t, t)
     assert f.restarts == 1 and x == pytest.approx(100.6)
+
+
+def test_the_sensors_coverage_reaches_the_runtimes_fusion_from_the_scenario(tmp_path):
+    # HIL writes the stub's sensor (field of view, range) into the runtime's [perception]:
+    # the fusion keeps a stationary track outside it (docs/perception.md).
+    sc = load_scenario(REPO / "scenarios/perception/buoy_channel_no_ais.toml")
+    data = runtime_config_for_scenario(sc, "/dev/pts/9", 57600, "wamv")
+    path = tmp_path / "runtime.toml"
+    path.write_text(dump_toml(data))
+    cfg = load_runtime_config(path)
+    assert cfg.fusion.sensor_fov_deg == 120.0 and cfg.fusion.sensor_range_m == 80.0
+    example = parse_runtime_config(_example_without_paths(), EXAMPLE).fusion
+    assert example.sensor_fov_deg == 120.0 and example.stationary_confidence == 0.99
+    data.pop("perception")
+    path.write_text(dump_toml(data))
+    assert math.isinf(load_runtime_config(path).fusion.sensor_range_m)  # unknown: all in view
