@@ -349,12 +349,14 @@ def runtime_config_for_scenario(
         cfg["world"] = world
     if scenario.perception is not None:
         # The boat's config says what its perception sensor covers (the fusion expires a
-        # stationary track only for what the sensor should see: docs/perception.md); here it
-        # is the stub's sensor model.
+        # stationary track only for what the sensor should see: docs/perception.md) and how
+        # noisy it is; here it is the stub's sensor model.
         cfg["perception"] = {
             "fov_deg": scenario.perception.fov_deg,
             "range_m": scenario.perception.range_m,
         }
+        if scenario.perception.position_sigma_m > 0.0:  # and its noise
+            cfg["perception"]["position_sigma_m"] = scenario.perception.position_sigma_m
     if loop_overrides:
         cfg["loop"] = dict(loop_overrides)
     if solver_backend:

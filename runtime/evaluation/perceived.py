@@ -31,6 +31,14 @@ def needs_perception(scenario: Scenario) -> bool:
     return scenario.perception is not None or any(not o.ais for o in scenario.obstacles)
 
 
+def settings_for(model: PerceptionModel | None) -> PerceptionSettings:
+    """The bridge's defaults with the sensor's own noise, as the boat's ``[perception]
+    position_sigma_m`` would declare it (a noiseless model keeps the default)."""
+    if model is None or model.position_sigma_m <= 0.0:
+        return PerceptionSettings()
+    return PerceptionSettings(position_sigma_m=model.position_sigma_m)
+
+
 def fusion_config_for(model: PerceptionModel | None) -> FusionConfig:
     """The fusion's defaults with the sensor's coverage (field of view, range) of ``model``."""
     if model is None:
@@ -49,7 +57,7 @@ class PerceivedTraffic:
         model = scenario.perception
         self.sensor = PerceptionSensor(model, seed) if model is not None else None
         self._pose: tuple[float, float, float] | None = None
-        self.input = PerceptionInput(lambda _t: self._pose, settings or PerceptionSettings())
+        self.input = PerceptionInput(lambda _t: self._pose, settings or settings_for(model))
         self.tracker = Tracker()
         # The runtime knows its sensor's coverage from its config; here from the model (HIL
         # writes the same into the runtime's [perception]: evaluation/hil.py).

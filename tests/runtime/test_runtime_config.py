@@ -136,6 +136,7 @@ def test_the_sensors_coverage_reaches_the_runtimes_fusion_from_the_scenario(tmp_
     path.write_text(dump_toml(data))
     cfg = load_runtime_config(path)
     assert cfg.fusion.sensor_fov_deg == 120.0 and cfg.fusion.sensor_range_m == 80.0
+    assert cfg.perception.position_sigma_m == sc.perception.position_sigma_m  # and its noise
     example = parse_runtime_config(_example_without_paths(), EXAMPLE).fusion
     assert example.sensor_fov_deg == 120.0 and example.stationary_confidence == 0.99
     data.pop("perception")
