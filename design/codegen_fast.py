@@ -3,10 +3,11 @@
 ``generated/seadrone_sqp.c`` holds these CasADi functions and a small ``seadrone_sqp_*`` /
 ``seadrone_rti_*`` API (declared in ``generated/seadrone_sqp.h``):
 
-* ``mpc_sqp``   CasADi's ``sqpmethod`` (exact Hessian of the Lagrangian plus a small multiple
-  of the identity, L1-merit line search) with the ``qrqp`` active-set QP solver: the
-  full-convergence mode. Two splices make its iteration cap a run-time argument and report
-  whether it stopped on its tolerances (CasADi's generated sqpmethod returns 0 either way).
+* ``mpc_sqp``   CasADi's ``sqpmethod`` (the cost's Gauss-Newton Hessian, the constraints'
+  exact curvature, plus a small multiple of the identity; L1-merit line search) with the
+  ``qrqp`` active-set QP solver: the full-convergence mode. Two splices make its iteration
+  cap a run-time argument and report whether it stopped on its tolerances (CasADi's
+  generated sqpmethod returns 0 either way).
 * ``rti_data``  at a linearisation point: the Gauss-Newton Hessian 2 J_r' J_r of the cost's
   residuals (convex by construction; the exact one is not, through the heading term and the
   constraints' curvature), the cost gradient, the constraint Jacobian and values.
@@ -97,19 +98,30 @@ def build_fast_problem(cfg: OcpConfig) -> FastProblem:
 
 
 def regularised_hessian(fp: FastProblem, delta: float) -> ca.Function:
-    """The Lagrangian's exact Hessian plus ``delta`` I, sqpmethod's ``hess_lag``.
+    """sqpmethod's ``hess_lag``: the cost's Gauss-Newton Hessian, the constraints' exact
+    curvature, plus ``delta`` I (a generalised Gauss-Newton Hessian).
 
-    The exact Hessian is indefinite (dynamics and separation curvature) and its reduced
-    Hessian can be too, by a little, while the boat swings round an obstacle; qrqp then
-    cycles between adding and dropping one thrust bound until its iteration cap (20 ms
-    for one QP). A small shift keeps every QP strictly convex on its null space; it changes
-    the steps, not the KKT points the iteration converges to.
+    The cost is ``|r|^2`` plus a linear slack penalty, so ``2 J_r' J_r`` is its Hessian less
+    the residuals' own curvature. That curvature is what made the exact Hessian useless
+    where it mattered: the heading residual ``2 sin(e/2)`` gives ``2 (1 - cos e)``, concave
+    beyond 90 degrees of heading error, and the SQP converged there to a saddle (a plan that
+    puts the turn off to the end of the horizon, first thrust zero, every step: the wamv
+    stopped 108 degrees off the goal heading on the thesis no_obstacle_1). With the
+    Gauss-Newton cost Hessian the heading term is ``1 + cos e >= 0``; for small errors it
+    is the exact one to second order (the steps near a solution are the same). The
+    position, velocity and thrust residuals are linear, where the two agree exactly.
+
+    The constraints' curvature (dynamics, separation) stays exact: it can make the reduced
+    Hessian indefinite by a little while the boat swings round an obstacle, and qrqp then
+    cycles between adding and dropping one thrust bound until its iteration cap. A small
+    shift keeps every QP strictly convex on its null space.
     """
     w, p, g = fp.nlp["x"], fp.nlp["p"], fp.nlp["g"]
     lam_f = ca.SX.sym("lam_f")
     lam_g = ca.SX.sym("lam_g", g.shape[0])
-    lag = lam_f * fp.nlp["f"] + ca.dot(lam_g, g)
-    hess = ca.hessian(lag, w)[0] + delta * ca.SX.eye(w.shape[0])
+    jr = ca.jacobian(fp.residuals, w)
+    cost = 2.0 * lam_f * ca.mtimes(jr.T, jr)
+    hess = cost + ca.hessian(ca.dot(lam_g, g), w)[0] + delta * ca.SX.eye(w.shape[0])
     return ca.Function(
         "mpc_sqp_hess", [w, p, lam_f, lam_g], [hess], ["x", "p", "lam_f", "lam_g"], ["hess"]
     )
@@ -132,9 +144,7 @@ def sqp_options(cfg: OcpConfig, fp: FastProblem) -> dict[str, Any]:
         # of a warm solve's time) and nothing uses them.
         "calc_lam_p": False,
     }
-    delta = float(cfg.sqp["hessian_regularization"])
-    if delta > 0.0:
-        opts["hess_lag"] = regularised_hessian(fp, delta)
+    opts["hess_lag"] = regularised_hessian(fp, float(cfg.sqp["hessian_regularization"]))
     return opts
 
 

@@ -52,22 +52,42 @@ def test_the_thrust_scale_is_the_costs(cfg):
     assert set(variable_scale(cfg)) == {1.0, cfg.thrust_scale_n}
 
 
-def test_the_sqp_hessian_is_the_exact_one_plus_the_regularisation(fast):
+def test_the_sqp_hessian_is_the_costs_gauss_newton_and_the_constraints_exact_curvature(fast):
     delta = 0.25
     hess = regularised_hessian(fast, delta)
     w, p, g = fast.nlp["x"], fast.nlp["p"], fast.nlp["g"]
     lam_g = ca.SX.sym("lam_g", g.shape[0])
-    exact = ca.Function(
-        "exact", [w, p, lam_g], [ca.hessian(fast.nlp["f"] + ca.dot(lam_g, g), w)[0]]
+    jr = ca.jacobian(fast.residuals, w)
+    expected = ca.Function(
+        "expected",
+        [w, p, lam_g],
+        [2.0 * ca.mtimes(jr.T, jr) + ca.hessian(ca.dot(lam_g, g), w)[0]],
     )
     n_w, n_g, n_p = w.shape[0], g.shape[0], p.shape[0]
     args = (_point(n_w, 3), np.abs(_point(n_p, 4)) + 0.1, _point(n_g, 5))
     np.testing.assert_allclose(
         np.array(hess(args[0], args[1], 1.0, args[2])),
-        np.array(exact(*args)) + delta * np.eye(n_w),
+        np.array(expected(*args)) + delta * np.eye(n_w),
         rtol=1e-12,
         atol=1e-9,
     )
+
+
+def test_the_sqp_cost_hessian_is_convex_where_the_exact_one_is_not(fast):
+    """With every multiplier of the constraints zero the SQP's Hessian is the cost's alone:
+    positive definite (>= delta) at any point, where the exact Hessian of the cost has
+    negative curvature (the heading term beyond 90 degrees of error): the saddle the SQP had
+    converged to on the thesis no_obstacle_1 with the wamv profile."""
+    delta = 0.1
+    hess = regularised_hessian(fast, delta)
+    w, p, g = fast.nlp["x"], fast.nlp["p"], fast.nlp["g"]
+    exact = ca.Function("exact", [w, p], [ca.hessian(fast.nlp["f"], w)[0]])
+    n_w, n_p = w.shape[0], p.shape[0]
+    x, par = 10.0 * _point(n_w, 6), np.abs(_point(n_p, 7)) + 0.1
+    ours = np.linalg.eigvalsh(np.array(hess(x, par, 1.0, np.zeros(g.shape[0]))))
+    theirs = np.linalg.eigvalsh(np.array(exact(x, par)))
+    assert ours.min() >= delta - 1e-9
+    assert theirs.min() < 0.0
 
 
 def test_each_rti_qp_variant_keeps_the_first_slots_and_drops_the_rest(cfg, fast):

@@ -139,7 +139,8 @@ def test_inert_halfplanes_leave_the_reference_solve_as_it_was_before_them(wamv, 
     """The reference solve of every backend with the half-planes inert is the one the solvers
     without them gave (recorded from main before they were added): to 1e-9, and the hazard
     slacks stay at zero. Rows with n = 0 are unbounded and their slacks fixed, so Ipopt's
-    iterates do not move."""
+    iterates do not move. The sqp entry was recorded again when its Hessian changed (the
+    data file's "what" says by how much it moved)."""
     from deploy.reference_solve import fast_second_step
 
     before = json.loads(BEFORE_HALFPLANES.read_text())[backend]

@@ -176,15 +176,24 @@ def test_the_structured_interior_point_gives_the_active_set_answer(ipopt, rti, w
 @pytest.mark.slow
 @pytest.mark.parametrize("backend", ["sqp", "rti"])
 @pytest.mark.parametrize(
-    "name", ["no_obstacle_1", "stationary_obstacle_180kg", "moving_obstacle_crossing", "head_on"]
+    ("name", "vessel"),
+    [
+        ("no_obstacle_1", "thesis"),
+        ("stationary_obstacle_180kg", "thesis"),
+        ("moving_obstacle_crossing", "thesis"),
+        ("head_on", "thesis"),
+        # A turn on the spot to a heading 108 degrees behind the boat: the exact Hessian's
+        # saddle (design/codegen_fast.py, regularised_hessian) stopped sqp short of it.
+        ("no_obstacle_1", "wamv"),
+    ],
 )
-def test_fast_backends_reach_the_same_outcome_as_ipopt(closed_loop, name, backend):
+def test_fast_backends_reach_the_same_outcome_as_ipopt(closed_loop, name, vessel, backend):
     from seadrone.runtime.evaluation.scenario import load_scenario
 
     path = REPO / "scenarios" / "thesis" / f"{name}.toml"
     sc = load_scenario(path)
-    ref = closed_loop(path, "thesis", "ipopt")  # the Ipopt run test_thesis_scenarios reads
-    r = closed_loop(path, "thesis", backend)
+    ref = closed_loop(path, vessel, "ipopt")  # the Ipopt run test_thesis_scenarios reads
+    r = closed_loop(path, vessel, backend)
     assert r["solver"] == backend
     assert r["reached"] == ref["reached"] is True
     assert r["collisions"] == ref["collisions"] == 0

@@ -1,10 +1,7 @@
 """Every thesis scenario, closed loop against the truth plant, on both profiles, on the card's
 own backend (generated Ipopt). The runs are shared with test_fast_solver.py's comparison of
-the fast backends (tests/runtime/conftest.py).
-
-Not ``sqp`` for the WAM-V runs to save time: on no_obstacle_1 with the wamv profile the sqp
-backend stops 0.55 m off the goal facing 108 degrees away from it (measured 2026-12-17), which
-Ipopt does not; the fast backends are held to Ipopt only where they reach the same outcome."""
+the fast backends (tests/runtime/conftest.py): the thesis profile's, and the wamv's turn on
+the spot of no_obstacle_1."""
 
 from __future__ import annotations
 
