@@ -50,6 +50,7 @@ from seadrone.firmware_bridge.vessel.settings import write_text_atomic
 from seadrone.generated import GENERATED_DIR
 
 NAME = "seadrone_mpc"
+KKT_LDL_SOURCE = Path(__file__).with_name("kkt_ldl.c")  # spliced into the hooks
 CASADI_FUNCTION = "mpc_ipopt"  # must not collide with CasADi's "seadrone_mpc_" prefix
 STATE_NAMES = ("x", "y", "yaw", "u", "v", "r")
 THRUST_NAMES = ("port", "starboard")
@@ -125,9 +126,40 @@ static bool seadrone_intermediate_cb(ipindex alg_mod, ipindex iter_count, ipnumb
   }
   return true;
 }
+@KKT_LDL@
+/* The structured factorisation registered with this Ipopt (1), or not available (0: the
+   warm solve stays on MUMPS). 3.11 (Debian bookworm): its linear-solver loader's
+   LSL_setMA27; 3.14: Ma27TSolverInterface::SetFunctions (a static C++ member: C calling
+   convention, its mangled name). Weak, so a libipopt without them loads all the same. */
+#ifdef SEADRONE_IPOPT311_COMPAT_H
+extern void LSL_setMA27(void* ma27ad, void* ma27bd, void* ma27cd, void* ma27id)
+    __attribute__((weak));
+static int seadrone_kkt_register(void) {
+  if (!LSL_setMA27) return 0;
+  LSL_setMA27((void*) seadrone_ma27ad, (void*) seadrone_ma27bd, (void*) seadrone_ma27cd,
+              (void*) seadrone_ma27id);
+  return 1;
+}
+#else
+#define SEADRONE_MA27_SETFUNCTIONS \
+  _ZN5Ipopt20Ma27TSolverInterface12SetFunctionsEPFvPiS1_PKiS3_S1_S1_S1_S1_S1_S1_S1_PdS1_S4_EPFvS1_S1_S3_S3_S4_S1_S1_S1_S1_S1_S1_S1_S1_S4_S1_EPFvS1_S4_S1_S1_S1_S4_S1_S4_S1_S1_S1_S1_EPFvS1_S4_E
+extern void SEADRONE_MA27_SETFUNCTIONS(void* ma27a, void* ma27b, void* ma27c, void* ma27i)
+    __attribute__((weak));
+static int seadrone_kkt_register(void) {
+  if (!SEADRONE_MA27_SETFUNCTIONS) return 0;
+  SEADRONE_MA27_SETFUNCTIONS((void*) seadrone_ma27ad, (void*) seadrone_ma27bd,
+                             (void*) seadrone_ma27cd, (void*) seadrone_ma27id);
+  return 1;
+}
+#endif
+static int seadrone_kkt_in_use = 0; /* the last warm solve factorised with it */
 static void seadrone_add_warm_options(IpoptProblem ipopt) {
   if (!seadrone_warm_mode) return;
 @WARM@
+  seadrone_kkt_in_use = seadrone_kkt_register();
+  if (seadrone_kkt_in_use) {
+@WARM_KKT@
+  }
 }
 /* ---- seadrone: the problem a warm solve's Ipopt sees, kept across calls (issue 18) ----
    CasADi's code creates the Ipopt problem on every call and hands it every variable and row.
@@ -381,6 +413,13 @@ static enum ApplicationReturnStatus seadrone_solve(struct casadi_ipopt_data* d) 
   }
   for (i = 0; i < k->m; ++i) seadrone_lgr[i] = d_nlp->lam[nx + k->gi[i]];
   memset(seadrone_lam, 0, sizeof(double) * ng);
+  {  /* the KKT rows' split for the structured factorisation (design/kkt_ldl.c) */
+    ipindex n_d = 0;
+    for (i = 0; i < k->m; ++i) n_d += k->g_l[i] != k->g_u[i];
+    sd_ldl_hint_x = (int) k->n;
+    sd_ldl_hint_c = (int) (k->m - n_d);
+    sd_ldl_hint_d = (int) n_d;
+  }
   status = IpoptSolve(d->ipopt, seadrone_xr, seadrone_gr, &d_nlp->objective, seadrone_lgr,
                       seadrone_zlr, seadrone_zur, d);
   seadrone_expand(k, seadrone_xr);
@@ -442,6 +481,10 @@ int seadrone_mpc_last_iterations(void) { return seadrone_iterations; }
 int seadrone_mpc_last_ipopt_status(void) { return seadrone_ipopt_status; }
 void seadrone_mpc_set_deadline(double monotonic_s) { seadrone_deadline_s = monotonic_s; }
 int seadrone_mpc_last_deadline_hit(void) { return seadrone_deadline_hit; }
+int seadrone_mpc_kkt_count(int which) {
+  if (which == 5) return seadrone_kkt_in_use;
+  return which >= 0 && which < 5 ? (int) seadrone_ldl_stats[which] : -1;
+}
 int seadrone_mpc_n_w(void) { return SEADRONE_MPC_N_W; }
 int seadrone_mpc_n_g(void) { return SEADRONE_MPC_N_G; }
 int seadrone_mpc_n_p(void) { return SEADRONE_MPC_N_P; }
@@ -472,6 +515,10 @@ int seadrone_mpc_last_ipopt_status(void);
  * the last solve was stopped so. */
 void seadrone_mpc_set_deadline(double monotonic_s);
 int seadrone_mpc_last_deadline_hit(void);
+/* The warm solves' structured KKT factorisation (design/kkt_ldl.c), counted since load:
+ * which = 0 sparse factorisations, 1 dense fallbacks, 2 singular, 3 analyses made,
+ * 4 analyses reused; 5: 1 when the last warm solve used it (0: MUMPS). */
+int seadrone_mpc_kkt_count(int which);
 int seadrone_mpc_n_w(void);
 int seadrone_mpc_n_g(void);
 int seadrone_mpc_n_p(void);
@@ -510,6 +557,7 @@ def manifest(cfg: OcpConfig, c_sha256: str, fast: dict[str, Any]) -> dict[str, A
             "common": cfg.ipopt_common,
             "cold": cfg.ipopt_cold,
             "warm": cfg.ipopt_warm,
+            "warm_kkt": cfg.ipopt_warm_kkt,
             "frozen_by_casadi": {"linear_solver": "mumps"},
         },
         "return_codes": {"0": "solved", "1": "failed", "2": "iteration or time limit"},
@@ -536,7 +584,13 @@ def generate(out_dir: Path = GENERATED_DIR, cfg: OcpConfig | None = None) -> dic
         src = (Path(tmp) / f"{NAME}.c").read_text(encoding="utf-8")
 
     warm = "\n".join(_c_option("ipopt", k, v) for k, v in cfg.ipopt_warm.items())
-    prelude = fill(HOOKS_PRELUDE, WARM=warm)
+    warm_kkt = "\n".join(_c_option("ipopt", k, v) for k, v in cfg.ipopt_warm_kkt.items())
+    prelude = fill(
+        HOOKS_PRELUDE,
+        KKT_LDL=KKT_LDL_SOURCE.read_text(encoding="utf-8"),
+        WARM=warm,
+        WARM_KKT=warm_kkt,
+    )
     src = splice(src, "void casadi_ipopt_presolve(", prelude + "\nvoid casadi_ipopt_presolve(")
     # A warm solve's problem: kept across calls, without fixed variables and free rows
     # (seadrone_problem / seadrone_solve in HOOKS_PRELUDE). A cold solve keeps CasADi's own.

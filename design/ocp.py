@@ -86,6 +86,9 @@ class OcpConfig:
     ipopt_common: dict[str, Any] = field(default_factory=dict)
     ipopt_cold: dict[str, Any] = field(default_factory=dict)
     ipopt_warm: dict[str, Any] = field(default_factory=dict)
+    # a warm solve's options when the structured KKT factorisation is registered with Ipopt
+    # (design/kkt_ldl.c): added after the warm ones
+    ipopt_warm_kkt: dict[str, Any] = field(default_factory=dict)
     sqp: dict[str, Any] = field(default_factory=dict)
 
 
@@ -107,6 +110,7 @@ def load_config(path: Path = CONFIG_PATH, **override: Any) -> OcpConfig:
         ipopt_common=dict(ip.raw("common") or {}),
         ipopt_cold=dict(ip.raw("cold") or {}),
         ipopt_warm=dict(ip.raw("warm") or {}),
+        ipopt_warm_kkt=dict(ip.raw("warm_kkt") or {}),
         sqp={
             "max_iter": sq.integer("max_iter", minimum=1),
             "qp_max_iter": sq.integer("qp_max_iter", minimum=1),

@@ -22,6 +22,10 @@ int seadrone_mpc_last_ipopt_status(void);
  * the last solve was stopped so. */
 void seadrone_mpc_set_deadline(double monotonic_s);
 int seadrone_mpc_last_deadline_hit(void);
+/* The warm solves' structured KKT factorisation (design/kkt_ldl.c), counted since load:
+ * which = 0 sparse factorisations, 1 dense fallbacks, 2 singular, 3 analyses made,
+ * 4 analyses reused; 5: 1 when the last warm solve used it (0: MUMPS). */
+int seadrone_mpc_kkt_count(int which);
 int seadrone_mpc_n_w(void);
 int seadrone_mpc_n_g(void);
 int seadrone_mpc_n_p(void);

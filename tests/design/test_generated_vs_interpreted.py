@@ -114,7 +114,8 @@ w = s._out_w.tolist()
 warm = [s.solve(state, ref, obs, previous_thrust=(80.0, 90.0), elapsed_s=0.1) for _ in range(2)]
 print(json.dumps({{"ok": plan.ok, "w": w, "iterations": plan.iterations,
                   "warm_ok": all(p.ok and p.attempts == 1 for p in warm),
-                  "w_warm": s._out_w.tolist()}}))
+                  "w_warm": s._out_w.tolist(),
+                  "kkt": [s.lib.seadrone_mpc_kkt_count(i) for i in range(6)]}}))
 """
     res = subprocess.run(
         [sys.executable, "-c", code], check=True, capture_output=True, text=True, cwd=REPO
@@ -129,6 +130,8 @@ print(json.dumps({{"ok": plan.ok, "w": w, "iterations": plan.iterations,
         assert warm.ok and warm.attempts == 1
     assert other["warm_ok"]
     np.testing.assert_allclose(np.array(other["w_warm"]), solver._out_w, atol=1e-5)
+    # 3.14's warm solves factorised with design/kkt_ldl.c too (SetFunctions), sparse path
+    assert other["kkt"][5] == 1 and other["kkt"][0] > 0 and other["kkt"][1] == 0
 
 
 BEFORE_HALFPLANES = Path(__file__).parent / "data" / "reference_before_halfplanes.json"
@@ -210,8 +213,13 @@ def test_a_warm_solve_on_the_reduced_kept_problem_matches_casadis_interpreted_wa
     Ipopt's tolerance, in as many iterations."""
     solver = compiled
     p, guess = _warm_step(solver)
+    sparse, dense = solver.lib.seadrone_mpc_kkt_count(0), solver.lib.seadrone_mpc_kkt_count(1)
     assert solver._call(True, p, guess) == 0
     iterations = int(solver.lib.seadrone_mpc_last_iterations())
+    # its KKT systems went to design/kkt_ldl.c (the sparse path; CasADi's below: MUMPS)
+    assert solver.lib.seadrone_mpc_kkt_count(5) == 1
+    assert solver.lib.seadrone_mpc_kkt_count(0) >= sparse + iterations
+    assert solver.lib.seadrone_mpc_kkt_count(1) == dense
     ocp = load_config()
     warm = build_solver(
         ocp, "interpreted_warm", **{f"ipopt.{k}": v for k, v in ocp.ipopt_warm.items()}
