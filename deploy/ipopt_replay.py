@@ -13,7 +13,9 @@ multipliers and bounds. ``replay`` makes those calls to ``LIB.so`` (straight thr
 controller) and stores the answers; under ``valgrind --tool=callgrind
 --toggle-collect=mpc_ipopt`` it counts the solves alone. ``compare`` prints how far two
 replays' answers are apart. ``time`` alternates the two libraries call by call in one process
-(thread CPU time and wall time): a loaded machine inflates both alike. Run it beside an
+(thread CPU time and wall time): a loaded machine inflates both alike. The recorded arrays
+are read into memory once (an ``NpzFile`` decompresses a whole array on every access: that,
+not the solve, was most of a call's time before). Run it beside an
 ``ipopt.opt`` with ``max_cpu_time 1e4`` under callgrind (the generated 0.5 s would stop it).
 """
 
@@ -81,7 +83,7 @@ class Library:
 
 
 def replay(lib_path: str, calls_path: str, first: int, count: int, out: str | None) -> None:
-    calls, lib = np.load(calls_path), Library(lib_path)
+    calls, lib = dict(np.load(calls_path)), Library(lib_path)
     answers = [lib.call(calls, i) for i in range(first, first + count)]
     rcs = [a[0] for a in answers]
     its = np.array([a[1] for a in answers])
@@ -98,7 +100,7 @@ def compare(a_path: str, b_path: str) -> None:
 
 
 def timing(old: str, new: str, calls_path: str, first: int, count: int, rounds: int) -> None:
-    calls, libs = np.load(calls_path), {"old": Library(old), "new": Library(new)}
+    calls, libs = dict(np.load(calls_path)), {"old": Library(old), "new": Library(new)}
     cpu: dict[str, list[float]] = {"old": [], "new": []}
     wall: dict[str, list[float]] = {"old": [], "new": []}
     for _ in range(rounds):
