@@ -14,6 +14,15 @@ it (docs/perception.md); the world it looks at is ENU. :func:`obstacle_distance_
 the messages: one per point, the object's centre and its two extreme points across the line
 of sight, so the receiver can tell the object's size from the spread of the points of one
 ``obstacle_id`` (the message has no size field).
+
+Scan mode (``message = "obstacle_distance"``): the sensor reports as a lidar or sonar does,
+one ``OBSTACLE_DISTANCE`` per scan (:func:`obstacle_distance`): ``sector_deg`` wide sectors
+over the field of view (at most 72), sector 0 at ``angle_offset`` from the bow, clockwise,
+``MAV_FRAME_BODY_FRD`` (what ``AP_Proximity_MAV`` assumes); each sector's range is the near
+edge of the nearest sensed object (its noisy centre and hull radius) that the sector's wedge
+meets, in cm; ``max_distance + 1`` where there is none and ``UINT16_MAX`` for the sectors
+not used (common.xml's meanings). Detection, noise and false alarms are the
+same draws in both modes.
 """
 
 from __future__ import annotations
@@ -31,6 +40,12 @@ from seadrone.firmware_bridge.vessel.frames import body_frd_from_enu_offset, wra
 FALSE_ALARM_ID_BASE = 40_000
 #: OBSTACLE_DISTANCE_3D.obstacle_id is uint16; UINT16_MAX means "unknown".
 _ID_SPAN = 65_535 - FALSE_ALARM_ID_BASE
+#: The messages a sensor can report with (the scenario's ``[perception] message``).
+MESSAGES = ("obstacle_distance_3d", "obstacle_distance")
+#: OBSTACLE_DISTANCE: no obstacle in a sector; the array's length; the least range sent.
+NO_OBSTACLE_CM = 65_535
+MAX_SECTORS = 72
+MIN_DISTANCE_CM = 10
 
 
 @dataclass(frozen=True)
@@ -45,6 +60,9 @@ class PerceptionModel:
     rate_hz: scans per second (a camera tracker's output rate).
     false_alarm_radius_m: the size a false alarm is reported with.
     seed: the model's own random stream (with the run's seed).
+    message: what a scan is sent as: "obstacle_distance_3d" (tracked objects, the default)
+        or "obstacle_distance" (a sector scan, one message per scan).
+    sector_deg: the width of one sector in scan mode (>= 5: at most 72 cover a circle).
     """
 
     fov_deg: float = 120.0
@@ -55,8 +73,14 @@ class PerceptionModel:
     rate_hz: float = 2.0
     false_alarm_radius_m: float = 1.0
     seed: int = 0
+    message: str = "obstacle_distance_3d"
+    sector_deg: float = 5.0
 
     def __post_init__(self) -> None:
+        if self.message not in MESSAGES:
+            raise ValueError(f"message: must be one of {', '.join(MESSAGES)}, got {self.message!r}")
+        if not (math.isfinite(self.sector_deg) and 360.0 / MAX_SECTORS <= self.sector_deg <= 90.0):
+            raise ValueError(f"sector_deg: must be in [5, 90], got {self.sector_deg!r}")
         if not 0.0 < self.fov_deg <= 360.0:
             raise ValueError(f"fov_deg: must be in (0, 360], got {self.fov_deg!r}")
         if not 0.0 <= self.p_detect <= 1.0:
@@ -180,3 +204,71 @@ def obstacle_distance_3d(
                 )
             )
     return out
+
+
+def _sector_range_m(s: SensedObject, lo_rad: float, hi_rad: float) -> float | None:
+    """The nearest point of ``s``'s hull (a circle) inside the wedge of bearings [lo, hi]
+    (clockwise from the bow), or None when the wedge misses it."""
+    dist = math.hypot(s.x_fwd_m, s.y_right_m)
+    if dist <= s.radius_m:
+        return 0.0  # the sensor is inside it
+    bearing = math.atan2(s.y_right_m, s.x_fwd_m)
+    half = math.asin(s.radius_m / dist)
+    mid = (lo_rad + hi_rad) / 2.0
+    off = wrap_pi(bearing - mid)  # the object's bearing from the sector's middle
+    width = (hi_rad - lo_rad) / 2.0
+    if abs(off) <= width:
+        return dist - s.radius_m  # its nearest point is in the wedge
+    if abs(off) - width > half:
+        return None
+    # The wedge's edge nearest it crosses the hull: the range along that edge.
+    a = abs(off) - width
+    along = dist * math.cos(a)
+    return along - math.sqrt(max(0.0, s.radius_m**2 - (dist * math.sin(a)) ** 2))
+
+
+def sector_layout(model: PerceptionModel) -> tuple[int, float]:
+    """(sectors, angle_offset_deg) of a scan: the field of view in ``sector_deg`` sectors,
+    centred on the bow (sector 0 at angle_offset, the middles clockwise from it)."""
+    n = min(MAX_SECTORS, max(1, round(model.fov_deg / model.sector_deg)))
+    return n, -(n - 1) * model.sector_deg / 2.0
+
+
+def obstacle_distance(
+    sensed: Sequence[SensedObject], time_boot_ms: int, model: PerceptionModel
+) -> Message:
+    """One scan as one OBSTACLE_DISTANCE (``MAV_FRAME_BODY_FRD``; module docstring): each
+    sector the near edge of the nearest object its wedge meets, max_distance + 1 where none."""
+    n, offset_deg = sector_layout(model)
+    inc = model.sector_deg
+    max_cm = min(NO_OBSTACLE_CM - 2, int(math.ceil(model.range_m * 100.0)))
+    # common.xml: max_distance + 1 is "no obstacle", UINT16_MAX "unknown/not used" (the
+    # sectors beyond the field of view); ArduPilot and the bridge skip both.
+    distances = [max_cm + 1] * n + [NO_OBSTACLE_CM] * (MAX_SECTORS - n)
+    for j in range(n):
+        mid_deg = offset_deg + j * inc
+        lo, hi = math.radians(mid_deg - inc / 2.0), math.radians(mid_deg + inc / 2.0)
+        ranges = [r for r in (_sector_range_m(s, lo, hi) for s in sensed) if r is not None]
+        if ranges:
+            cm = int(round(min(ranges) * 100.0))
+            distances[j] = min(max_cm, max(MIN_DISTANCE_CM, cm))
+    return mavlink2.MAVLink_obstacle_distance_message(
+        (time_boot_ms * 1000) & 0xFFFFFFFFFFFFFFFF,  # time_usec
+        mavlink2.MAV_DISTANCE_SENSOR_LASER,
+        distances,
+        max(1, min(255, int(round(inc)))),  # increment (uint8); increment_f is the one read
+        MIN_DISTANCE_CM,
+        max_cm,
+        float(inc),
+        float(offset_deg),
+        mavlink2.MAV_FRAME_BODY_FRD,
+    )
+
+
+def scan_messages(
+    sensed: Sequence[SensedObject], time_boot_ms: int, model: PerceptionModel
+) -> list[Message]:
+    """The messages of one scan, as the model's ``message`` says."""
+    if model.message == "obstacle_distance":
+        return [obstacle_distance(sensed, time_boot_ms, model)]
+    return obstacle_distance_3d(sensed, time_boot_ms, model.range_m)

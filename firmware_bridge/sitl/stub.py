@@ -90,7 +90,7 @@ from seadrone.firmware_bridge.sitl.perception import (
     PerceptionModel,
     PerceptionSensor,
     SeenObject,
-    obstacle_distance_3d,
+    scan_messages,
 )
 from seadrone.firmware_bridge.sitl.traffic import Maneuver, TrafficMotion
 from seadrone.firmware_bridge.sitl.vehicle import RoverVehicle, VehicleControl, prearm_failures
@@ -831,7 +831,8 @@ class SitlStub:
         self._mission_upload_watch()
 
     def _sense(self) -> None:
-        """The perception computer's scan when due: OBSTACLE_DISTANCE_3D from its component."""
+        """The perception computer's scan when due, from its component: OBSTACLE_DISTANCE_3D or,
+        in scan mode, one OBSTACLE_DISTANCE (the model's ``message``)."""
         sensor = self.perception
         if sensor is None or self._held or not sensor.due(self._world_time_s):
             return
@@ -839,7 +840,7 @@ class SitlStub:
         x = self.plant.state
         seen = [SeenObject(*o.position_at(t), o.radius_m) for o in self.world.obstacles]
         sensed = sensor.scan(t, (float(x[0]), float(x[1])), float(x[2]), seen)
-        for msg in obstacle_distance_3d(sensed, self._time_boot_ms(), sensor.model.range_m):
+        for msg in scan_messages(sensed, self._time_boot_ms(), sensor.model):
             self._send(msg, self._perception_codec)
 
     def _set_outputs(self, outputs: dict[int, int]) -> None:

@@ -18,7 +18,7 @@ from seadrone.firmware_bridge.sitl.perception import (
     PerceptionModel,
     PerceptionSensor,
     SeenObject,
-    obstacle_distance_3d,
+    scan_messages,
 )
 from seadrone.runtime.control.controller import Vessel
 from seadrone.runtime.control.fusion import DetectionFusion, FusionConfig, PointDetection
@@ -74,7 +74,7 @@ class PerceivedTraffic:
             seen = [SeenObject(*o.position_at(t_s), o.radius_m) for o in self.scenario.obstacles]
             sensed = self.sensor.scan(t_s, own_xy, float(state[2]), seen)
             self._pose = (own_xy[0], own_xy[1], float(state[2]))
-            for msg in obstacle_distance_3d(sensed, int(t_s * 1000.0), self.sensor.model.range_m):
+            for msg in scan_messages(sensed, int(t_s * 1000.0), self.sensor.model):
                 self.input.update(msg, t_s)
             self.fusion.fold(
                 [

@@ -13,6 +13,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
+from seadrone.firmware_bridge.sitl.perception import MESSAGES as PERCEPTION_MESSAGES
 from seadrone.firmware_bridge.sitl.perception import PerceptionModel
 from seadrone.firmware_bridge.sitl.traffic import Maneuver, TrafficMotion
 from seadrone.firmware_bridge.vessel.frames import SIMULATION_ORIGIN, course_deg_to_yaw_rad
@@ -201,6 +202,8 @@ def _perception(t: Table) -> PerceptionModel:
         rate_hz=t.number("rate_hz", d.rate_hz, positive=True, maximum=50.0),
         false_alarm_radius_m=t.number("false_alarm_radius_m", d.false_alarm_radius_m, minimum=0.0),
         seed=t.integer("seed", d.seed, minimum=0),
+        message=t.string("message", d.message, choices=PERCEPTION_MESSAGES),
+        sector_deg=t.number("sector_deg", d.sector_deg, minimum=5.0, maximum=90.0),
     )
     t.finish()
     return model

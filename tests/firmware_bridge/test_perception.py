@@ -193,6 +193,52 @@ def test_the_stub_sends_what_its_sensor_sees_from_the_perception_component_and_n
     assert len(stub.ais.vessels) == 1  # AIS only from the vessel that has it
 
 
+def test_the_stubs_scan_mode_sends_one_sector_scan_the_bridge_decodes_into_one_detection_each():
+    # A lidar-like sensor: 120 deg in 5 deg sectors, 80 m; three objects in view (one near the
+    # edge of the view, one small and far), one astern. Heading north, so body FRD x = north.
+    model = PerceptionModel(
+        fov_deg=120.0,
+        range_m=80.0,
+        position_sigma_m=0.0,
+        p_detect=1.0,
+        message="obstacle_distance",
+        sector_deg=5.0,
+    )
+    objects = [
+        StubObstacle(0.0, 40.0, 2.0, ais=False),  # dead ahead, straddling sectors 11 and 12
+        StubObstacle(30.0, 30.0, 3.0, ais=False),  # 45 deg to starboard
+        StubObstacle(-60.0, 50.0, 1.0, ais=False),  # 50 deg to port, 78 m: 1.5 deg wide
+        StubObstacle(0.0, -40.0, 2.0, ais=False),  # astern: out of view
+    ]
+    stub, msgs = _stub_frames(model, objects, 2.0)
+    scans = [m for m in msgs if m.get_type() == "OBSTACLE_DISTANCE"]
+    assert not [m for m in msgs if m.get_type() == "OBSTACLE_DISTANCE_3D"]
+    assert len(scans) == stub.perception.scans == 5  # one message per scan
+    assert {(m.get_srcSystem(), m.get_srcComponent()) for m in scans} == {
+        (stub.system_id, DEFAULT_PERCEPTION_COMPONENT)
+    }
+    m = scans[0]
+    # 24 sectors over the view centred on the bow, the rest unused; the message's own fields
+    assert (m.increment_f, m.increment, m.angle_offset) == (5.0, 5, -57.5)
+    assert m.frame == mavlink2.MAV_FRAME_BODY_FRD and (m.min_distance, m.max_distance) == (10, 8000)
+    assert list(m.distances[24:]) == [NO_RETURN] * 48
+    assert 8001 in m.distances[:24]  # max_distance + 1: looked, nothing there
+    inp = PerceptionInput(lambda _t: (0.0, 0.0, math.pi / 2.0))
+    inp.update(m, 0.0)
+    got = sorted(inp.take(), key=lambda d: d.x_m)
+    assert inp.refused == 0 and len(got) == 3  # one per object in view, none astern
+    sector_rad = math.radians(5.0)
+    for d, ob in zip(got, sorted(objects[:3], key=lambda o: o.x_m), strict=True):
+        # on the object's near side: within its radius plus one sector's arc of its centre
+        dist = math.hypot(ob.x_m, ob.y_m)
+        assert math.hypot(d.x_m - ob.x_m, d.y_m - ob.y_m) <= ob.radius_m + dist * sector_rad
+        assert math.hypot(d.x_m, d.y_m) <= dist  # never beyond the centre
+        assert d.source == "obstacle_distance" and d.sensor_id is None
+    # the nearest edge is measured, not the centre: dead ahead, 38 m (40 - 2) in its sectors
+    ahead = got[1]
+    assert math.hypot(ahead.x_m, ahead.y_m) == pytest.approx(38.0, abs=0.1)
+
+
 def test_the_sensor_models_misses_noise_and_false_alarm_rate():
     model = PerceptionModel(
         fov_deg=90.0,

@@ -36,6 +36,22 @@ def test_a_crossing_vessel_without_ais_is_avoided_in_lockstep_hil():
     assert p["confirmed"] >= 1 and p["associated"] > 50 and p["associated_ais"] == 0
 
 
+def test_a_crossing_vessel_seen_by_a_sector_scanner_is_avoided_in_lockstep_hil():
+    # The same crossing, the sensor reporting as a lidar does: one OBSTACLE_DISTANCE of
+    # 5 deg sectors per scan, clustered into objects by the runtime's decoder.
+    sc = load_scenario(SCENARIOS / "crossing_no_ais_scan.toml")
+    assert sc.perception is not None and sc.perception.message == "obstacle_distance"
+    run = run_lockstep(sc, HilOptions(solver_backend="rti", seed=0))
+    r = run.result
+    assert r["reached"] and r["collisions"] == 0, r
+    assert r["min_separation_m"] >= sc.min_separation_m
+    (ob,) = r["obstacles"]
+    assert ob["encounter"] == "crossing_give_way" and ob["colreg"]["violations"] == 0
+    p = run.summary["perception"]
+    assert p["messages"] > 0 and p["refused"] == 0
+    assert p["confirmed"] >= 1 and p["associated"] > 50 and p["associated_ais"] == 0
+
+
 def test_a_buoy_channel_seen_only_by_perception_is_followed_in_lockstep_hil():
     # The runtime knows the sensor's coverage from its config (the harness writes the stub's
     # 120 deg x 80 m into [perception]) and keeps each mark while it is out of view.

@@ -72,6 +72,12 @@ def test_a_buoy_channel_seen_only_by_perception_is_followed_on_its_centre_line(t
         ("[perception]\np_detect = 1.5\n", "perception.p_detect", "must be <= 1"),
         ("[perception]\nfov_deg = 0.0\n", "perception.fov_deg", "must be > 0"),
         ("[perception]\nrange = 80.0\n", "perception.range", "unknown key"),
+        (
+            '[perception]\nmessage = "lidar"\n',
+            "perception.message",
+            "must be one of obstacle_distance_3d, obstacle_distance",
+        ),
+        ("[perception]\nsector_deg = 2.0\n", "perception.sector_deg", "must be >= 5"),
     ],
 )
 def test_a_bad_perception_contract_is_refused_naming_file_and_key(tmp_path, edit, key, reason):
