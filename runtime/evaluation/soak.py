@@ -128,7 +128,8 @@ def _pressure_total_us(kind: str) -> dict[str, int]:
 def context_sample(pid: int) -> dict[str, Any]:
     """What else was going on at a sample: the runtime's anonymous vs file-backed RSS and its
     major page faults (a fault that reads the disk stalls the thread that takes it), the load
-    average and the machine's IO and CPU pressure (other jobs' writing and computing)."""
+    average, the machine's IO and CPU pressure (other jobs' writing and computing) and the
+    CPU time stolen from the machine by its host (``steal_ms``, cumulative)."""
     out: dict[str, Any] = {
         k.lower(): v for k, v in _status_kib(pid, ("RssAnon", "RssFile", "RssShmem")).items()
     }
@@ -139,6 +140,11 @@ def context_sample(pid: int) -> dict[str, Any]:
         out["load1"] = float(Path("/proc/loadavg").read_text().split()[0])
     out["io_us"] = _pressure_total_us("io")
     out["cpu_us"] = _pressure_total_us("cpu")
+    with contextlib.suppress(OSError, ValueError, IndexError):
+        # The 8th value of /proc/stat's "cpu" line: time the hypervisor ran something else
+        # on our virtual CPUs (a step slowed x3-4 with nothing else on the machine's books).
+        ticks = int(Path("/proc/stat").read_text().split("\n", 1)[0].split()[8])
+        out["steal_ms"] = ticks * 1000 // os.sysconf("SC_CLK_TCK")
     return out
 
 
