@@ -78,6 +78,7 @@ from typing import Literal
 
 import numpy as np
 
+from seadrone.runtime.control.controller import Vessel
 from seadrone.runtime.control.tracks import EnuObservation, Track, Tracker, TrackId
 
 #: A perception-only track's source; an AIS track seen by perception keeps its own.
@@ -338,6 +339,22 @@ class DetectionFusion:
         if self.under_way(track):
             return track.vx_m_s, track.vy_m_s
         return 0.0, 0.0
+
+    def planner_vessels(self, tracks: Sequence[Track]) -> list[Vessel]:
+        """The controller's vessels for ``tracks``: the track id goes along so that the
+        COLREG planner keeps each vessel's role by identity; one not known to move goes at
+        rest, with no COLREG role."""
+        return [
+            Vessel(
+                t.x_m,
+                t.y_m,
+                *self.planner_velocity(t),
+                t.clearance_radius_m,
+                id=t.id,
+                stationary=not self.under_way(t),
+            )
+            for t in tracks
+        ]
 
     def in_coverage(
         self, track_id: TrackId, now_s: float, own_pose: tuple[float, float, float]

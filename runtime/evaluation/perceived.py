@@ -84,18 +84,7 @@ class PerceivedTraffic:
             )
         self.fusion.expire(t_s, (own_xy[0], own_xy[1], float(state[2])))
         self.tracker.prune(t_s, own_xy)
-        fusion = self.fusion  # a track not known to move goes at rest (fusion.under_way)
-        return [
-            Vessel(
-                t.x_m,
-                t.y_m,
-                *fusion.planner_velocity(t),
-                t.clearance_radius_m,
-                id=t.id,
-                stationary=not fusion.under_way(t),
-            )
-            for t in self.tracker.tracks(t_s, own_xy, order="distance")
-        ]
+        return self.fusion.planner_vessels(self.tracker.tracks(t_s, own_xy, order="distance"))
 
     def summary(self) -> dict[str, int]:
         """What the sensor made and the fusion did (the result JSON's ``perception``)."""

@@ -156,20 +156,7 @@ class Traffic:
             self.fusion.expire(now_s, pose)
         self.tracker.prune(now_s, own_xy)
         tracks = self.tracker.tracks(now_s, own_xy, order="distance")[:slots]
-        # The MMSI goes along so the COLREG planner keeps each vessel's role by identity; a
-        # perception track not known to move goes at rest, with no COLREG role (fusion.py).
-        fusion = self.fusion
-        return [
-            Vessel(
-                t.x_m,
-                t.y_m,
-                *fusion.planner_velocity(t),
-                t.clearance_radius_m,
-                id=t.id,
-                stationary=not fusion.under_way(t),
-            )
-            for t in tracks
-        ]
+        return self.fusion.planner_vessels(tracks)
 
 
 def telemetry_pose(telemetry: Telemetry) -> PoseSource:
