@@ -10,7 +10,7 @@ FASTLIB := generated/build/libseadrone_sqp.so
 APT_PACKAGES := coinor-libipopt-dev pkg-config gcc make python3-venv python3-dev socat shellcheck
 SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 
-.PHONY: setup apt codegen build test demo bench acados lint hil clean
+.PHONY: setup apt codegen build test test-full demo bench acados lint hil clean
 
 # ---- set-up -------------------------------------------------------------------------------
 apt:
@@ -51,6 +51,12 @@ TEST_JOBS ?= 2
 test:
 	@$(MAKE) --no-print-directory -j2 setup build
 	$(VENV)/bin/pytest -q -n $(TEST_JOBS) --dist loadgroup
+
+# Everything: make test's representatives plus the rest of each closed-loop family (`full`)
+# and the real-time HIL set (`hil_full`); about three times make test's time.
+test-full:
+	@$(MAKE) --no-print-directory -j2 setup build
+	SEADRONE_FULL=1 SEADRONE_HIL_FULL=1 $(VENV)/bin/pytest -q -n $(TEST_JOBS) --dist loadgroup
 
 demo: setup build
 	$(SEADRONE) demo --out out/demo
@@ -110,4 +116,4 @@ hil: setup build
 	$(SEADRONE) hil scenarios/thesis/no_obstacle_1.toml --vessel wamv --baud 115200 \
 	  --json out/hil/no_obstacle_1.wamv.json --plot out/hil/no_obstacle_1.wamv.png \
 	  --log-dir out/hil/no_obstacle_1.wamv
-	SEADRONE_HIL_FULL=1 SEADRONE_HIL_OUT=out/hil/colreg $(VENV)/bin/pytest -q tests/hil
+	SEADRONE_FULL=1 SEADRONE_HIL_FULL=1 SEADRONE_HIL_OUT=out/hil/colreg $(VENV)/bin/pytest -q tests/hil

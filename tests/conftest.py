@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+import re
 from pathlib import Path
 
 import pytest
@@ -71,6 +73,9 @@ RUN_OF_TEST = {
     "tests/runtime/test_path_following.py::test_without_the_estimate": "sharp_turn_current",
     "tests/runtime/test_path_following.py::test_a_closed_route": "figure_eight",
     "tests/runtime/test_colreg_scenarios.py::test_stand_on_with_a_give_way": "crossing_stand_on",
+    # One run_imazu call of every sampled case behind the module's fixture.
+    "tests/runtime/test_imazu.py::test_sampled_case": "sample",
+    "tests/runtime/test_imazu.py::test_overtaking_alone": "sample",
 }
 
 
@@ -119,7 +124,26 @@ def _group(item: pytest.Item) -> str | None:
     return next((g for p, g in SHARED_RUN_TESTS.items() if item.nodeid.startswith(p)), None)
 
 
+# --- make test and make test-full ----------------------------------------------------------
+
+#: ``make test`` runs one representative of each family of closed-loop runs (each backend,
+#: encounter type and message path at least once); ``full`` marks the other members, which
+#: run with ``SEADRONE_FULL=1`` (``make test-full``) or a ``-m`` expression naming ``full``.
+#: docs/results.md "The test suite's own time" lists them.
+FULL_ENV = "SEADRONE_FULL"
+
+
+def full_selected(config: pytest.Config) -> bool:
+    expr = str(config.getoption("markexpr", ""))
+    return os.environ.get(FULL_ENV) == "1" or re.search(r"\bfull\b", expr) is not None
+
+
 def pytest_collection_modifyitems(config, items):
+    if not full_selected(config):
+        skip = pytest.mark.skip(reason=f"beyond make test's representatives: {FULL_ENV}=1")
+        for item in items:
+            if item.get_closest_marker("full") is not None:
+                item.add_marker(skip)
     if not config.pluginmanager.hasplugin("xdist"):
         return
     for item in items:

@@ -52,6 +52,7 @@ def test_a_crossing_vessel_seen_by_a_sector_scanner_is_avoided_in_lockstep_hil()
     assert p["confirmed"] >= 1 and p["associated"] > 50 and p["associated_ais"] == 0
 
 
+@pytest.mark.full  # make test follows the channel in simulate (test_perception_scenarios.py)
 def test_a_buoy_channel_seen_only_by_perception_is_followed_in_lockstep_hil():
     # The runtime knows the sensor's coverage from its config (the harness writes the stub's
     # 120 deg x 80 m into [perception]) and keeps each mark while it is out of view.

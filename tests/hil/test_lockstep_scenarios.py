@@ -23,10 +23,23 @@ pytestmark = pytest.mark.hil
 
 ROOT = Path(__file__).resolve().parents[2] / "scenarios"
 COLREG = sorted((ROOT / "colreg").glob("*.toml"))
+#: In make test: three vessels at once, the overtaking rejoin, and the stand-on vessel that has
+#: to act (the run that once broke a rule in HIL only). Every file runs in `simulate` in make
+#: test (tests/runtime/test_colreg_scenarios.py); all eight here in make test-full.
+COLREG_IN_MAKE_TEST = {"multi_three", "overtaking", "crossing_stand_on_no_give_way"}
 THESIS = ["no_obstacle_1", "no_obstacle_2", "stationary_obstacle_180kg"]
+#: stationary_obstacle_180kg is flown in lockstep in make test by test_lockstep_thrust_path.py
+#: (the scenario's own profile, Rover's defaults); here on wamv in make test-full.
+THESIS_FULL = {"stationary_obstacle_180kg"}
 
 
-@pytest.mark.parametrize("path", COLREG, ids=lambda p: p.stem)
+@pytest.mark.parametrize(
+    "path",
+    [
+        pytest.param(p, id=p.stem, marks=() if p.stem in COLREG_IN_MAKE_TEST else pytest.mark.full)
+        for p in COLREG
+    ],
+)
 def test_colreg_scenario_in_lockstep_is_safe_reached_and_by_the_rules(path):
     sc = load_scenario(path)
     run = run_lockstep(sc, HilOptions(solver_backend="rti", seed=0))
@@ -60,7 +73,9 @@ def _thesis_run(stem: str) -> HilRun:
     return _THESIS_RUNS[stem]
 
 
-@pytest.mark.parametrize("stem", THESIS)
+@pytest.mark.parametrize(
+    "stem", [pytest.param(s, marks=pytest.mark.full) if s in THESIS_FULL else s for s in THESIS]
+)
 def test_thesis_scenario_in_lockstep_reaches_goal_without_collision(stem):
     r = _thesis_run(stem).result
     assert r["mode"] == "lockstep" and r["profile"] == "wamv"

@@ -31,28 +31,20 @@ def rti(wamv):
     return MpcSolver.load(wamv, backend="rti")
 
 
-def test_the_fast_solver_builds_with_a_c_compiler_and_libm_alone(tmp_path):
+def test_the_fast_solver_builds_with_a_c_compiler_and_libm_alone():
     src = (REPO / "generated" / "seadrone_sqp.c").read_text()
     includes = {line.split()[1] for line in src.splitlines() if line.startswith("#include")}
     assert includes <= {"<math.h>", "<stdio.h>", "<stdarg.h>", "<string.h>", "<stdlib.h>"}
-    out = tmp_path / "libfast.so"
-    # No -I at all: nothing of Ipopt can be found, and nothing is needed.
+    # No -I at all: nothing of Ipopt can be found, and nothing is needed. (A full -O0
+    # compile proved the same in 35 s; the library make build linked is checked below.)
     subprocess.run(
-        [
-            "gcc",
-            "-O0",  # what is linked is under test, not the code's speed
-            "-fPIC",
-            "-shared",
-            "-w",
-            "-o",
-            str(out),
-            str(REPO / "generated" / "seadrone_sqp.c"),
-            "-lm",
-        ],
-        check=True,
+        ["gcc", "-fsyntax-only", "-w", str(REPO / "generated" / "seadrone_sqp.c")], check=True
     )
-    deps = subprocess.run(["ldd", str(out)], capture_output=True, text=True, check=True).stdout
+    built = REPO / "generated" / "build" / "libseadrone_sqp.so"
+    deps = subprocess.run(["ldd", str(built)], capture_output=True, text=True, check=True).stdout
+    assert "libm.so" in deps
     assert "ipopt" not in deps and "mumps" not in deps and "gfortran" not in deps
+    assert "blas" not in deps and "lapack" not in deps
 
 
 def solved_reference(ipopt):
@@ -173,18 +165,31 @@ def test_the_structured_interior_point_gives_the_active_set_answer(ipopt, rti, w
     assert a["violation"][0] <= 1e-8
 
 
+#: make test compares one run per kind of scene and backend (an obstacle on sqp, traffic on
+#: rti, the saddle turn on sqp); make test-full (and `seadrone bench` closed_loop) all ten.
+FAST_COMPARED = {
+    ("stationary_obstacle_180kg", "thesis", "sqp"),
+    ("head_on", "thesis", "rti"),
+    ("no_obstacle_1", "wamv", "sqp"),
+}
+FAST_SCENES = [
+    ("no_obstacle_1", "thesis"),
+    ("stationary_obstacle_180kg", "thesis"),
+    ("moving_obstacle_crossing", "thesis"),
+    ("head_on", "thesis"),
+    # A turn on the spot to a heading 108 degrees behind the boat: the exact Hessian's
+    # saddle (design/codegen_fast.py, regularised_hessian) stopped sqp short of it.
+    ("no_obstacle_1", "wamv"),
+]
+
+
 @pytest.mark.slow
-@pytest.mark.parametrize("backend", ["sqp", "rti"])
 @pytest.mark.parametrize(
-    ("name", "vessel"),
+    ("name", "vessel", "backend"),
     [
-        ("no_obstacle_1", "thesis"),
-        ("stationary_obstacle_180kg", "thesis"),
-        ("moving_obstacle_crossing", "thesis"),
-        ("head_on", "thesis"),
-        # A turn on the spot to a heading 108 degrees behind the boat: the exact Hessian's
-        # saddle (design/codegen_fast.py, regularised_hessian) stopped sqp short of it.
-        ("no_obstacle_1", "wamv"),
+        pytest.param(n, v, b, marks=() if (n, v, b) in FAST_COMPARED else pytest.mark.full)
+        for b in ("sqp", "rti")
+        for n, v in FAST_SCENES
     ],
 )
 def test_fast_backends_reach_the_same_outcome_as_ipopt(closed_loop, name, vessel, backend):

@@ -18,9 +18,12 @@ from seadrone.runtime.evaluation.imazu import (
     case_scenario,
     run_imazu,
 )
+from tests.conftest import full_selected
 
-#: Overtaking alone, head-on with a crossing, overtaking with two crossing.
-SAMPLE = [3, 5, 22]
+#: Overtaking alone in make test; head-on with a crossing and overtaking with two crossing as
+#: well in make test-full (SEADRONE_FULL=1).
+SAMPLE = [3]
+SAMPLE_FULL = [3, 5, 22]
 
 
 def test_the_set_has_22_cases_of_one_to_three_targets():
@@ -58,13 +61,16 @@ def test_the_single_target_cases_are_the_four_encounter_types():
 
 
 @pytest.fixture(scope="module")
-def sample():
-    rows, summary = run_imazu(SAMPLE, backend="sqp", jobs=1)
+def sample(request):
+    cases = SAMPLE_FULL if full_selected(request.config) else SAMPLE
+    rows, summary = run_imazu(cases, backend="sqp", jobs=1)
     return {r["case"]: r for r in rows}, summary
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("case", SAMPLE)
+@pytest.mark.parametrize(
+    "case", [c if c in SAMPLE else pytest.param(c, marks=pytest.mark.full) for c in SAMPLE_FULL]
+)
 def test_sampled_case_is_reached_safely_and_by_the_rules(sample, case):
     rows, _ = sample
     r = rows[case]

@@ -66,11 +66,6 @@ def test_the_seeded_sample_runs_clean(sample, space_file):
     assert all(len(r["track_x_m"]) == len(r["track_t_s"]) > 10 for r in sample)
 
 
-def test_two_worker_processes_give_bit_identical_results(sample, space_file):
-    rows = mc.run_to_list(COUNT, SEED, load_space(space_file), workers=2)
-    assert _results(rows) == _results(sample)
-
-
 @pytest.mark.skipif(importlib.util.find_spec("ray") is None, reason="Ray not installed ([scale])")
 def test_ray_with_two_workers_gives_bit_identical_results(sample, space_file):
     rows = mc.run_to_list(COUNT, SEED, load_space(space_file), engine="ray", workers=2)
@@ -102,7 +97,11 @@ def _raw_rows(root: Path) -> list[dict]:
     return rows
 
 
-def test_kill_9_midway_then_resume_loses_and_repeats_nothing(tmp_path, space_file, sample):
+def test_kill_9_midway_then_resume_on_two_workers_loses_repeats_and_changes_nothing(
+    tmp_path, space_file, sample
+):
+    """One worker killed after its first encounter; the resume runs the other two on two
+    worker processes: the rows are the unbroken one-worker run's, bit for bit."""
     store_dir = tmp_path / "run"
     count = 3
     args = [
@@ -124,10 +123,11 @@ def test_kill_9_midway_then_resume_loses_and_repeats_nothing(tmp_path, space_fil
     finally:
         proc.wait(timeout=30)
     before = {r["index"]: r for r in _raw_rows(store_dir)}
-    assert 1 <= len(before) < count
-    # Resume: only the missing encounters run; the stored rows are kept as they were.
+    assert len(before) == 1  # killed within 50 ms of the first row; an encounter takes seconds
+    # Resume: only the missing encounters run (two at once); the stored rows are kept as they
+    # were.
     out = tmp_path / "resumed.json"
-    argv = [*args[3:], "--resume", "--json", str(out)]
+    argv = [*args[3:], "--resume", "--jobs", "2", "--json", str(out)]
     assert cli.main(argv) == 0
     after = _raw_rows(store_dir)
     assert sorted(r["index"] for r in after) == list(range(count))  # none lost, none twice
