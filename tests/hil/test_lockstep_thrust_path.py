@@ -9,8 +9,8 @@ rounds its PWM to the nearest µs (≤ 0.5 µs) and Rover's ``SRV_Channel::pwm_f
 truncates toward trim after single-precision arithmetic (< 1 µs: the µs is lost in about half
 the outputs), so the error is below 1.5 µs times the curve's steepest step (1.244 N/µs on the
 VRX curve, just outside its dead band): 1.87 N. The test checks the measured figure against
-that bound as well as against 2 N. Two scenarios run by default (a few seconds each); the
-other five with ``SEADRONE_HIL_FULL=1`` (``make hil``).
+that bound as well as against 2 N. One scenario runs by default (seconds); the other six
+with ``SEADRONE_HIL_FULL=1`` (``make hil``).
 """
 
 from __future__ import annotations
@@ -28,8 +28,9 @@ from seadrone.runtime.evaluation.scenario import load_scenario
 pytestmark = pytest.mark.hil
 
 THESIS = Path(__file__).resolve().parents[2] / "scenarios" / "thesis"
-DEFAULT = ["no_obstacle_2", "stationary_obstacle_180kg"]
+DEFAULT = ["stationary_obstacle_180kg"]
 FULL = [
+    "no_obstacle_2",  # flown in lockstep in make test by test_lockstep_scenarios.py (wamv)
     "no_obstacle_1",
     "stationary_obstacle_250kg",
     "multiple_stationary_obstacles",

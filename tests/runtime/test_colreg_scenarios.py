@@ -16,6 +16,13 @@ from seadrone.runtime.evaluation.scenario import load_scenario
 
 COLREG = Path(__file__).resolve().parents[2] / "scenarios" / "colreg"
 FILES = sorted(COLREG.glob("*.toml"))
+#: Flown in make test elsewhere (tests/hil/test_lockstep_scenarios.py: the stand-on vessel
+#: that has to act) or by a larger case of the same kind (multi_three): here in make test-full.
+SIMULATE_FULL = {"crossing_stand_on_no_give_way", "multi_two"}
+
+
+def _tier(stem: str) -> tuple:
+    return (pytest.mark.full,) if stem in SIMULATE_FULL else ()
 
 
 def test_a_scripted_manoeuvre_reaches_the_controller():
@@ -55,7 +62,7 @@ def test_the_suite_has_every_encounter_type():
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("path", FILES, ids=lambda p: p.stem)
+@pytest.mark.parametrize("path", [pytest.param(p, id=p.stem, marks=_tier(p.stem)) for p in FILES])
 def test_colreg_scenario_is_safe_reached_and_by_the_rules(results, path):
     r = results(path)
     sc = load_scenario(path)
@@ -77,7 +84,12 @@ def test_colreg_scenario_is_safe_reached_and_by_the_rules(results, path):
         ("head_on", ["head_on"], "port"),
         ("crossing_give_way", ["crossing_give_way"], "port"),
         ("crossing_stand_on", ["crossing_stand_on"], "port"),
-        ("crossing_stand_on_no_give_way", ["crossing_stand_on"], "port"),
+        pytest.param(
+            "crossing_stand_on_no_give_way",
+            ["crossing_stand_on"],
+            "port",
+            marks=_tier("crossing_stand_on_no_give_way"),
+        ),
         ("overtaking", ["overtaking"], "port"),
         ("overtaken", ["overtaken"], "starboard"),
     ],
