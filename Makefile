@@ -53,7 +53,7 @@ test:
 	$(VENV)/bin/pytest -q -n $(TEST_JOBS) --dist loadgroup
 
 # Everything: make test's representatives plus the rest of each closed-loop family (`full`)
-# and the real-time HIL set (`hil_full`); about three times make test's time.
+# and the real-time HIL set (`hil_full`).
 test-full:
 	@$(MAKE) --no-print-directory -j2 setup build
 	SEADRONE_FULL=1 SEADRONE_HIL_FULL=1 $(VENV)/bin/pytest -q -n $(TEST_JOBS) --dist loadgroup
