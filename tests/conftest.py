@@ -133,6 +133,11 @@ def _group(item: pytest.Item) -> str | None:
 FULL_ENV = "SEADRONE_FULL"
 
 
+def full_unless(in_make_test: bool) -> tuple[pytest.MarkDecorator, ...]:
+    """A family member's marks: none for make test's representative, ``full`` for the rest."""
+    return () if in_make_test else (pytest.mark.full,)
+
+
 def full_selected(config: pytest.Config) -> bool:
     expr = str(config.getoption("markexpr", ""))
     return os.environ.get(FULL_ENV) == "1" or re.search(r"\bfull\b", expr) is not None

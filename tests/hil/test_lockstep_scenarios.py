@@ -18,6 +18,7 @@ import pytest
 from seadrone.runtime.evaluation.hil import HilOptions, HilRun
 from seadrone.runtime.evaluation.lockstep import run_lockstep
 from seadrone.runtime.evaluation.scenario import load_scenario, with_vessel
+from tests.conftest import full_unless
 
 pytestmark = pytest.mark.hil
 
@@ -35,10 +36,7 @@ THESIS_FULL = {"stationary_obstacle_180kg"}
 
 @pytest.mark.parametrize(
     "path",
-    [
-        pytest.param(p, id=p.stem, marks=() if p.stem in COLREG_IN_MAKE_TEST else pytest.mark.full)
-        for p in COLREG
-    ],
+    [pytest.param(p, id=p.stem, marks=full_unless(p.stem in COLREG_IN_MAKE_TEST)) for p in COLREG],
 )
 def test_colreg_scenario_in_lockstep_is_safe_reached_and_by_the_rules(path):
     sc = load_scenario(path)
@@ -74,7 +72,7 @@ def _thesis_run(stem: str) -> HilRun:
 
 
 @pytest.mark.parametrize(
-    "stem", [pytest.param(s, marks=pytest.mark.full) if s in THESIS_FULL else s for s in THESIS]
+    "stem", [pytest.param(s, marks=full_unless(s not in THESIS_FULL)) for s in THESIS]
 )
 def test_thesis_scenario_in_lockstep_reaches_goal_without_collision(stem):
     r = _thesis_run(stem).result

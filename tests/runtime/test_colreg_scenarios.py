@@ -13,16 +13,13 @@ import pytest
 
 import seadrone.runtime.evaluation.simulate as simulate_module
 from seadrone.runtime.evaluation.scenario import load_scenario
+from tests.conftest import full_unless
 
 COLREG = Path(__file__).resolve().parents[2] / "scenarios" / "colreg"
 FILES = sorted(COLREG.glob("*.toml"))
 #: Flown in make test elsewhere (tests/hil/test_lockstep_scenarios.py: the stand-on vessel
 #: that has to act) or by a larger case of the same kind (multi_three): here in make test-full.
 SIMULATE_FULL = {"crossing_stand_on_no_give_way", "multi_two"}
-
-
-def _tier(stem: str) -> tuple:
-    return (pytest.mark.full,) if stem in SIMULATE_FULL else ()
 
 
 def test_a_scripted_manoeuvre_reaches_the_controller():
@@ -62,7 +59,10 @@ def test_the_suite_has_every_encounter_type():
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("path", [pytest.param(p, id=p.stem, marks=_tier(p.stem)) for p in FILES])
+@pytest.mark.parametrize(
+    "path",
+    [pytest.param(p, id=p.stem, marks=full_unless(p.stem not in SIMULATE_FULL)) for p in FILES],
+)
 def test_colreg_scenario_is_safe_reached_and_by_the_rules(results, path):
     r = results(path)
     sc = load_scenario(path)
@@ -88,7 +88,7 @@ def test_colreg_scenario_is_safe_reached_and_by_the_rules(results, path):
             "crossing_stand_on_no_give_way",
             ["crossing_stand_on"],
             "port",
-            marks=_tier("crossing_stand_on_no_give_way"),
+            marks=full_unless("crossing_stand_on_no_give_way" not in SIMULATE_FULL),
         ),
         ("overtaking", ["overtaking"], "port"),
         ("overtaken", ["overtaken"], "starboard"),

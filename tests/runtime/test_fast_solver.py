@@ -11,6 +11,7 @@ import pytest
 
 from seadrone.runtime.control.solver import MpcSolver
 from seadrone.runtime.control.solver_types import WarmStart
+from tests.conftest import full_unless
 from tests.design.test_generated_vs_interpreted import reference_problem
 
 REPO = Path(__file__).resolve().parents[2]
@@ -187,7 +188,7 @@ FAST_SCENES = [
 @pytest.mark.parametrize(
     ("name", "vessel", "backend"),
     [
-        pytest.param(n, v, b, marks=() if (n, v, b) in FAST_COMPARED else pytest.mark.full)
+        pytest.param(n, v, b, marks=full_unless((n, v, b) in FAST_COMPARED))
         for b in ("sqp", "rti")
         for n, v in FAST_SCENES
     ],

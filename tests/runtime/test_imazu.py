@@ -18,7 +18,7 @@ from seadrone.runtime.evaluation.imazu import (
     case_scenario,
     run_imazu,
 )
-from tests.conftest import full_selected
+from tests.conftest import full_selected, full_unless
 
 #: Overtaking alone in make test; head-on with a crossing and overtaking with two crossing as
 #: well in make test-full (SEADRONE_FULL=1).
@@ -69,7 +69,7 @@ def sample(request):
 
 @pytest.mark.slow
 @pytest.mark.parametrize(
-    "case", [c if c in SAMPLE else pytest.param(c, marks=pytest.mark.full) for c in SAMPLE_FULL]
+    "case", [pytest.param(c, marks=full_unless(c in SAMPLE)) for c in SAMPLE_FULL]
 )
 def test_sampled_case_is_reached_safely_and_by_the_rules(sample, case):
     rows, _ = sample
