@@ -18,11 +18,20 @@ from seadrone.runtime.evaluation.scenario import load_scenario
 pytestmark = pytest.mark.hil
 
 SCENARIOS = Path(__file__).resolve().parents[2] / "scenarios" / "perception"
-SCENARIO = SCENARIOS / "crossing_no_ais.toml"
 
 
-def test_a_crossing_vessel_without_ais_is_avoided_in_lockstep_hil():
-    sc = load_scenario(SCENARIO)
+@pytest.mark.parametrize(
+    ("stem", "message"),
+    [
+        ("crossing_no_ais", "obstacle_distance_3d"),
+        # The same crossing, the sensor reporting as a lidar does: one OBSTACLE_DISTANCE of
+        # 5 deg sectors per scan, clustered into objects by the runtime's decoder.
+        ("crossing_no_ais_scan", "obstacle_distance"),
+    ],
+)
+def test_a_crossing_vessel_without_ais_is_avoided_in_lockstep_hil(stem, message):
+    sc = load_scenario(SCENARIOS / f"{stem}.toml")
+    assert sc.perception is not None and sc.perception.message == message
     run = run_lockstep(sc, HilOptions(solver_backend="rti", seed=0))
     r = run.result
     assert r["reached"] and r["collisions"] == 0, r
@@ -33,22 +42,6 @@ def test_a_crossing_vessel_without_ais_is_avoided_in_lockstep_hil():
     # the stub's detections came over the link from the perception component, all placed
     assert p["messages"] > 0 and p["refused"] == 0
     # the vessel was confirmed and tracked (no AIS track to join)
-    assert p["confirmed"] >= 1 and p["associated"] > 50 and p["associated_ais"] == 0
-
-
-def test_a_crossing_vessel_seen_by_a_sector_scanner_is_avoided_in_lockstep_hil():
-    # The same crossing, the sensor reporting as a lidar does: one OBSTACLE_DISTANCE of
-    # 5 deg sectors per scan, clustered into objects by the runtime's decoder.
-    sc = load_scenario(SCENARIOS / "crossing_no_ais_scan.toml")
-    assert sc.perception is not None and sc.perception.message == "obstacle_distance"
-    run = run_lockstep(sc, HilOptions(solver_backend="rti", seed=0))
-    r = run.result
-    assert r["reached"] and r["collisions"] == 0, r
-    assert r["min_separation_m"] >= sc.min_separation_m
-    (ob,) = r["obstacles"]
-    assert ob["encounter"] == "crossing_give_way" and ob["colreg"]["violations"] == 0
-    p = run.summary["perception"]
-    assert p["messages"] > 0 and p["refused"] == 0
     assert p["confirmed"] >= 1 and p["associated"] > 50 and p["associated_ais"] == 0
 
 
